@@ -1,0 +1,26 @@
+# OpenAI-ES. The paper gives no numbers for Atari; these are the reference code's
+# (uber-research/deep-neuroevolution on openai/evolution-strategies-starter), es-atari-facts.md.
+population: 5000             # episodes per generation, 2,500 antithetic pairs (budgets override)
+sigma: 0.02                  # reference GPU config; its CPU config has 0.005. 0.02 is the value
+                             # the facts note's 2-core prototype learned Pong with.
+learning_rate: 0.01          # Adam step size (reference)
+beta1: 0.9                   # Adam (reference)
+beta2: 0.999                 # Adam (reference)
+adam_epsilon: 1.0e-08        # Adam (reference; added to sqrt(v) before bias correction)
+l2: 0.005                    # weight decay, added to the ascent direction before Adam (reference)
+rank_ties: average           # tied returns share their mean rank. The reference's argsort
+                             # ("ordinal") gives tied members different weights for no reason,
+                             # which adds noise early in Pong, where most returns are -21.
+eval_episodes: 1             # unperturbed-theta episodes per generation, for eval_return_mean
+episode_cap:                 # agent steps per training episode (1 step = 4 frames)
+  mode: fixed                # reference: a fixed 5,000-step cap; "adaptive" is the paper's
+                             # m = ratio x mean episode length of the last generation
+  initial: 5000              # reference: 5,000 agent steps (20,000 frames)
+  ratio: 2.0                 # paper: m = 2 x mean episode length
+  minimum: 100
+  maximum: 27000             # 108,000 frames: never longer than the evaluation cap
+noise:
+  size: 250000000            # 250M float32 (1 GB), the reference code's table
+  seed: 123                  # reference code: np.random.RandomState(123)
+  # Built once per machine and memory-mapped; $ES_ATARI_CACHE moves it.
+  cache_dir: ${oc.env:ES_ATARI_CACHE,"~/.cache/es_atari"}

@@ -1,0 +1,67 @@
+"""`python -m es_atari game=Pong budget=smoke backend=pool backend.workers=2 seed=0`"""
+
+from __future__ import annotations
+
+import os
+
+# One BLAS/OpenMP thread per process, set before numpy or torch load: workers are processes,
+# and identical thread counts keep every replica's arithmetic identical.
+for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import re  # noqa: E402
+import shutil  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import hydra  # noqa: E402
+from hydra.core.hydra_config import HydraConfig  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+
+from es_atari.config import ConfigError, register_configs  # noqa: E402
+from es_atari.runlog import RunDirError, is_run_dir  # noqa: E402
+
+
+def _slug(name: object) -> str:
+    """A directory-safe game name: the ALE id's stem for known games ("Q*Bert" -> "Qbert")."""
+    from es_atari.games import UnknownGameError, resolve_game
+
+    try:
+        return resolve_game(str(name)).slug
+    except UnknownGameError:
+        return re.sub(r"[^A-Za-z0-9]+", "_", str(name)).strip("_") or "game"
+
+
+register_configs()
+if not OmegaConf.has_resolver("slug"):
+    OmegaConf.register_new_resolver("slug", _slug)
+
+
+def _hydra_files() -> dict[str, str]:
+    hc = HydraConfig.get()
+    return {
+        "hydra.yaml": OmegaConf.to_yaml(OmegaConf.create({"hydra": OmegaConf.to_container(hc)})),
+        "overrides.yaml": OmegaConf.to_yaml(list(hc.overrides.task)),
+    }
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="config")
+def main(cfg: DictConfig) -> None:
+    from es_atari.train import train
+
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    fresh = not is_run_dir(run_dir)
+    files = {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True), **_hydra_files()}
+    try:
+        train(cfg, run_dir, files)
+    except (ConfigError, RunDirError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        # Hydra made the directory (and its log) before we could check the config: remove it if
+        # it is ours and empty of results, so a refused command leaves nothing behind.
+        if fresh and not is_run_dir(run_dir) and not (run_dir / ".hydra").exists():
+            shutil.rmtree(run_dir, ignore_errors=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""Episodes: a frozen policy playing one AtariEnv, and the random play behind the VBN batch."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from es_atari.atari import AtariEnv
+from es_atari.policy import FrozenPolicy
+
+
+@dataclass(frozen=True)
+class Episode:
+    episode_return: float  # raw game score
+    steps: int  # agent steps chosen by the policy
+    frames: int  # every emulated frame, no-ops and FIRE at reset included
+    truncated: bool  # stopped by the step cap or the frame cap, not by the game
+
+
+def run_episode(env: AtariEnv, policy: FrozenPolicy, noops: int, step_cap: int) -> Episode:
+    """Play greedily from a reset with `noops` no-ops until game over or `step_cap` agent steps."""
+    obs = env.reset(noops)
+    done = env.terminated or env.truncated
+    while not done and env.episode_steps < step_cap:
+        obs, _, done = env.step(policy.act(obs))
+    return Episode(env.episode_return, env.episode_steps, env.episode_frames, not env.terminated)
+
+
+def collect_reference_batch(
+    env: AtariEnv, size: int, keep_prob: float, rng: np.random.Generator, noop_max: int
+) -> tuple[np.ndarray, int]:
+    """`size` observations from uniformly random play, each step kept with probability
+    `keep_prob` (the reference code keeps 1%, so the batch spans many game situations).
+    Returns the (size, 4, 84, 84) uint8 batch and the frames emulated to collect it."""
+    batch: list[np.ndarray] = []
+    frames = 0
+    while len(batch) < size:
+        obs = env.reset(int(rng.integers(1, noop_max + 1)) if noop_max > 0 else 0)
+        done = False
+        while not done and len(batch) < size:
+            obs, _, done = env.step(int(rng.integers(env.n_actions)))
+            if rng.random() < keep_prob:
+                batch.append(obs.copy())
+        frames += env.episode_frames
+    return np.stack(batch), frames

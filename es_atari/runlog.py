@@ -1,0 +1,149 @@
+"""The run directory: what training writes and the analysis reads, and nothing else.
+
+Files (all written atomically: a temporary file in the same directory, flushed, fsynced and
+renamed over the target, so a reader or a crash never sees half a file):
+
+    .hydra/config.yaml    the resolved config (also overrides.yaml and hydra.yaml)
+    run.json              game, ALE id, parameter count, package versions, host, command line
+    status.json           {"state": running|finished|failed, "generation", "frames", ...}
+    progress.csv          one row per generation, columns PROGRESS_COLUMNS below
+    vbn_reference.npz     the VBN reference batch (uint8, 128 x 4 x 84 x 84)
+    theta_final.npy       the final parameters (float32), written when training ends
+
+The progress.csv schema is PROGRESS_COLUMNS; docs/run-logs.md is generated from it and a test
+keeps the two in step.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PROGRESS_FILE = "progress.csv"
+STATUS_FILE = "status.json"
+RUN_FILE = "run.json"
+REFERENCE_BATCH_FILE = "vbn_reference.npz"
+FINAL_THETA_FILE = "theta_final.npy"
+CONFIG_DIR = ".hydra"
+
+# name -> meaning. Order is the column order of progress.csv.
+PROGRESS_COLUMNS: dict[str, str] = {
+    "generation": "generation number, from 0",
+    "frames": "cumulative training frames: every emulated frame of every population episode "
+    "(no-ops, FIRE and cut-off episodes included; evaluation and VBN-batch frames excluded)",
+    "steps": "cumulative training agent steps (policy decisions; 1 step = frame_skip frames)",
+    "episodes": "cumulative training episodes",
+    "wall_s": "seconds since training started (set-up before generation 0 excluded)",
+    "generation_s": "seconds this generation took, evaluation episodes and update included",
+    "frames_per_s": "this generation's training frames / generation_s",
+    "pop_return_mean": "mean raw return of this generation's 2n perturbed episodes",
+    "pop_return_median": "median of the same",
+    "pop_return_max": "maximum of the same",
+    "pop_return_min": "minimum of the same",
+    "pop_return_std": "standard deviation of the same",
+    "pop_length_mean": "mean agent steps of the population episodes",
+    "pop_truncated_frac": "fraction of population episodes stopped by the episode cap",
+    "eval_return_mean": "mean raw return of the unperturbed theta (no noise) this generation, "
+    "before the update; empty when es.eval_episodes is 0",
+    "eval_episodes": "evaluation episodes behind eval_return_mean",
+    "eval_frames": "cumulative evaluation frames (not counted in frames)",
+    "episode_cap": "agent-step cap that applied to this generation's episodes",
+    "update_norm": "L2 norm of the Adam step applied to theta",
+    "gradient_norm": "L2 norm of the ES gradient estimate g",
+    "theta_norm": "L2 norm of theta after the update",
+    "theta_sha256": "sha256 hex digest of theta's float32 bytes after the update "
+    "(identical in every replica; checked each generation)",
+    "workers": "replicas that evaluated this generation",
+    "worker_failures": "worker processes lost this generation (the run stops on any)",
+    "bytes_per_worker": "bytes a worker sent and received this generation (mean over workers); "
+    "scalars only, no parameter vectors",
+}
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes files private; run logs are meant to be shared
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: Path, text: str) -> None:
+    _atomic_write(path, text.encode())
+
+
+def write_json(path: Path, obj: Any) -> None:
+    _atomic_write(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
+
+
+def read_json(path: Path) -> Any:
+    return json.loads(Path(path).read_text())
+
+
+def save_array(path: Path, array: np.ndarray) -> None:
+    buf = io.BytesIO()
+    np.save(buf, array, allow_pickle=False)
+    _atomic_write(path, buf.getvalue())
+
+
+def save_reference_batch(path: Path, batch: np.ndarray) -> None:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, observations=batch)
+    _atomic_write(path, buf.getvalue())
+
+
+def load_reference_batch(path: Path) -> np.ndarray:
+    with np.load(path, allow_pickle=False) as f:
+        return f["observations"]
+
+
+class RunDirError(RuntimeError):
+    """The run directory cannot be used (it holds another run, or cannot be written)."""
+
+
+def is_run_dir(path: Path) -> bool:
+    return any((path / name).exists() for name in (PROGRESS_FILE, STATUS_FILE, RUN_FILE))
+
+
+class ProgressLog:
+    """progress.csv, rewritten whole and renamed into place after every generation.
+
+    Rewriting keeps every version of the file complete (a reader never sees a partial row) at a
+    cost of one small file write per generation, negligible beside a generation of Atari.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.rows: list[dict[str, Any]] = []
+
+    def append(self, row: dict[str, Any]) -> None:
+        missing = set(PROGRESS_COLUMNS) - set(row)
+        extra = set(row) - set(PROGRESS_COLUMNS)
+        if missing or extra:
+            raise ValueError(f"progress row: missing {sorted(missing)}, unknown {sorted(extra)}")
+        self.rows.append(row)
+        out = io.StringIO()
+        writer = csv.DictWriter(out, fieldnames=list(PROGRESS_COLUMNS), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(self.rows)
+        write_text(self.path, out.getvalue())
+
+
+def schema_markdown() -> str:
+    lines = ["| column | meaning |", "| --- | --- |"]
+    lines += [f"| `{name}` | {meaning} |" for name, meaning in PROGRESS_COLUMNS.items()]
+    return "\n".join(lines) + "\n"

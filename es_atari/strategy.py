@@ -1,0 +1,233 @@
+"""The ES core: OpenAI-ES as in Salimans et al. 2017, as an ask/tell pair over explicit state.
+
+numpy only; it knows nothing of Atari. A parameter vector is a flat float32 array, a member's
+perturbation is a slice of the shared noise table named by one integer, and a generation is
+
+    indices = ask(state, params, noise_size, dim)      # n slice starts, one per antithetic pair
+    ... evaluate theta + sigma*eps_i and theta - sigma*eps_i for each i (elsewhere) ...
+    state, info = tell(state, params, noise, indices, returns)   # returns: (n, 2) floats
+
+Every replica of Algorithm 2 holds its own `ESState` and runs the same `tell` on the same
+returns, so the replicas stay identical by construction; `tell` uses only element-wise float32
+arithmetic in a fixed order (no BLAS reductions), so its result does not depend on the CPU's
+vector width either.
+
+Where this departs from the seed document's Algorithm 1 (theta += alpha / (s sigma) sum F_i eps_i),
+following the reference implementation (openai/evolution-strategies-starter, es_distributed):
+  * fitness shaping: F_i is replaced by the centered rank of the return among all 2n returns,
+    in [-0.5, 0.5], which makes the update invariant to the scale and outliers of game scores;
+  * mirrored sampling: member pairs share eps_i with opposite signs, so a pair contributes
+    (rank+_i - rank-_i) * eps_i;
+  * divisor 2n: the sum is divided by the number of returns, 2n (Algorithm 1's s, counting both
+    members of a pair);
+  * no 1/sigma: the gradient is fed to Adam, whose step is invariant to a constant rescaling of
+    the gradient (up to its epsilon), so the reference drops the factor; with sigma fixed it only
+    rescales the gradient;
+  * Adam on -g + l2 * theta: Adam minimises, so the ascent direction is negated, and L2 weight
+    decay is added to it before Adam (not to the step).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+import numpy as np
+
+RANK_TIES = ("average", "ordinal")
+EPISODE_CAP_MODES = ("fixed", "adaptive")
+
+# Independent random streams derived from the run's seed; each is SeedSequence([seed, stream, ...]).
+STREAM_NOISE_INDICES = 0
+
+
+class NoiseSource(Protocol):
+    def get(self, index: int, dim: int) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class ESParams:
+    population: int  # episodes per generation: 2n, n antithetic pairs
+    sigma: float  # noise standard deviation
+    learning_rate: float  # Adam step size
+    beta1: float
+    beta2: float
+    adam_epsilon: float
+    l2: float  # weight decay coefficient
+    rank_ties: str  # "average" (tied returns share their mean rank) or "ordinal" (argsort)
+    seed: int  # seeds the noise indices of every generation
+    gradient_block: int = 1 << 16  # dim values per block of the weighted sum (cache-sized)
+
+    @property
+    def pairs(self) -> int:
+        return self.population // 2
+
+
+@dataclass(frozen=True)
+class AdamState:
+    m: np.ndarray  # float32 first moment
+    v: np.ndarray  # float32 second moment
+    t: int  # number of updates taken
+
+
+@dataclass(frozen=True)
+class ESState:
+    theta: np.ndarray  # float32 parameters
+    adam: AdamState
+    generation: int  # generations completed
+
+
+@dataclass(frozen=True)
+class TellInfo:
+    generation: int  # the generation that was just applied
+    theta_sha256: str
+    theta_norm: float
+    update_norm: float
+    gradient_norm: float
+
+
+def init_state(theta: np.ndarray) -> ESState:
+    theta = np.ascontiguousarray(theta, dtype=np.float32).copy()
+    zeros = np.zeros_like(theta)
+    return ESState(theta, AdamState(zeros, zeros.copy(), 0), 0)
+
+
+def ask(state: ESState, params: ESParams, noise_size: int, dim: int) -> np.ndarray:
+    """The noise-table slice starts of this generation's n pairs: a function of (seed, generation)."""
+    rng = np.random.default_rng([params.seed, STREAM_NOISE_INDICES, state.generation])
+    return rng.integers(0, noise_size - dim + 1, size=params.pairs, dtype=np.int64)
+
+
+def perturb(theta: np.ndarray, noise: NoiseSource, index: int, sign: int, sigma: float) -> np.ndarray:
+    """theta + sign * sigma * eps, eps = noise[index : index + dim], in float32."""
+    eps = noise.get(index, theta.size)
+    return theta + np.float32(sign * sigma) * eps
+
+
+def centered_ranks(x: np.ndarray, ties: str = "average") -> np.ndarray:
+    """Ranks of x over all its entries, scaled to [-0.5, 0.5]: rank / (N - 1) - 0.5.
+
+    "ordinal" is the reference code's argsort ranking, which breaks ties by position; "average"
+    gives tied entries their mean rank (scipy's rankdata(method="average")), so that identical
+    returns, common early in Pong, get identical weights.
+    """
+    flat = np.asarray(x, dtype=np.float64).ravel()
+    n = flat.size
+    if n < 2:
+        raise ValueError("centered ranks need at least two returns")
+    if ties == "ordinal":
+        ranks = np.empty(n, dtype=np.float64)
+        ranks[flat.argsort(kind="stable")] = np.arange(n, dtype=np.float64)
+    elif ties == "average":
+        from scipy.stats import rankdata
+
+        ranks = rankdata(flat, method="average") - 1.0
+    else:
+        raise ValueError(f"rank_ties={ties!r}; valid: {', '.join(RANK_TIES)}")
+    return (ranks / (n - 1) - 0.5).reshape(np.shape(x))
+
+
+def weighted_noise_sum(
+    weights: np.ndarray, indices: np.ndarray, noise: NoiseSource, dim: int, block: int
+) -> np.ndarray:
+    """sum_i weights[i] * noise[indices[i] : indices[i] + dim], in float32, without copying slices.
+
+    The sum runs block by block over the dimension so the accumulator stays in cache, and over
+    members in index order inside a block, so every element sees the same operations in the same
+    order whatever the block size: the result is bit-identical across replicas and CPUs.
+    """
+    weights32 = np.asarray(weights, dtype=np.float32)
+    total = np.zeros(dim, dtype=np.float32)
+    scratch = np.empty(min(block, dim), dtype=np.float32)
+    for start in range(0, dim, block):
+        stop = min(start + block, dim)
+        acc, tmp = total[start:stop], scratch[: stop - start]
+        for w, index in zip(weights32, indices, strict=True):
+            np.multiply(noise.get(int(index) + start, stop - start), w, out=tmp)
+            np.add(acc, tmp, out=acc)
+    return total
+
+
+def estimate_gradient(
+    returns: np.ndarray, indices: np.ndarray, noise: NoiseSource, dim: int, params: ESParams
+) -> np.ndarray:
+    """g = sum_i (rank+_i - rank-_i) eps_i / (2n): the reference code's ascent direction."""
+    returns = np.asarray(returns, dtype=np.float64)
+    if returns.shape != (indices.size, 2):
+        raise ValueError(f"returns must have shape ({indices.size}, 2), got {returns.shape}")
+    ranks = centered_ranks(returns, params.rank_ties)
+    weights = ranks[:, 0] - ranks[:, 1]
+    g = weighted_noise_sum(weights, indices, noise, dim, params.gradient_block)
+    g /= np.float32(returns.size)
+    return g
+
+
+def adam_step(
+    adam: AdamState, grad: np.ndarray, params: ESParams
+) -> tuple[np.ndarray, AdamState]:
+    """One step of the reference code's Adam (es_distributed/optimizers.py), minimising `grad`.
+
+    Bias correction is folded into the step size, a = lr * sqrt(1 - b2^t) / (1 - b1^t), and
+    epsilon is added to sqrt(v) before that scaling, exactly as the reference does.
+    """
+    t = adam.t + 1
+    b1, b2 = params.beta1, params.beta2
+    a = params.learning_rate * math.sqrt(1.0 - b2**t) / (1.0 - b1**t)
+    m = np.float32(b1) * adam.m + np.float32(1.0 - b1) * grad
+    v = np.float32(b2) * adam.v + np.float32(1.0 - b2) * (grad * grad)
+    step = np.float32(-a) * m / (np.sqrt(v) + np.float32(params.adam_epsilon))
+    return step.astype(np.float32, copy=False), AdamState(m, v, t)
+
+
+def tell(
+    state: ESState, params: ESParams, noise: NoiseSource, indices: np.ndarray, returns: np.ndarray
+) -> tuple[ESState, TellInfo]:
+    """Apply one generation's update from its returns ((n, 2): [+eps, -eps] per pair)."""
+    theta = state.theta
+    g = estimate_gradient(returns, indices, noise, theta.size, params)
+    step, adam = adam_step(state.adam, -g + np.float32(params.l2) * theta, params)
+    new_theta = theta + step
+    new_state = replace(state, theta=new_theta, adam=adam, generation=state.generation + 1)
+    info = TellInfo(
+        generation=state.generation,
+        theta_sha256=sha256_of(new_theta),
+        theta_norm=_norm(new_theta),
+        update_norm=_norm(step),
+        gradient_norm=_norm(g),
+    )
+    return new_state, info
+
+
+def sha256_of(theta: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(theta, dtype=np.float32).tobytes()).hexdigest()
+
+
+def _norm(x: np.ndarray) -> float:
+    x64 = x.astype(np.float64)
+    return float(np.sqrt(np.dot(x64, x64)))
+
+
+@dataclass(frozen=True)
+class EpisodeCapParams:
+    mode: str  # "fixed" or "adaptive"
+    initial: int  # agent steps
+    ratio: float  # adaptive: cap = ratio * mean episode length of the last generation
+    minimum: int
+    maximum: int
+
+
+def next_episode_cap(cap: int, lengths: np.ndarray, params: EpisodeCapParams) -> int:
+    """The episode cap (agent steps) for the next generation.
+
+    "fixed" keeps it; "adaptive" is the paper's rule, m = ratio * mean episode length (ratio 2 in
+    the paper), bounded to [minimum, maximum]; it depends only on logged lengths, so every
+    replica and a resumed run compute the same cap.
+    """
+    if params.mode == "fixed":
+        return cap
+    if params.mode != "adaptive":
+        raise ValueError(f"episode_cap.mode={params.mode!r}; valid: {', '.join(EPISODE_CAP_MODES)}")
+    proposed = math.ceil(params.ratio * float(np.mean(lengths)))
+    return int(min(max(proposed, params.minimum), params.maximum))
