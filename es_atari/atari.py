@@ -126,12 +126,13 @@ class AtariEnv:
             if ale.game_over():
                 self.terminated = True
                 break
+            if self.episode_frames >= self.prep.max_episode_frames:
+                self.truncated = True  # the cap is exact: it can end a repeat early
+                break
             if t == skip - 2:
                 ale.getScreenGrayscale(self._raw[1])
             elif t == skip - 1:
                 ale.getScreenGrayscale(self._raw[0])
-        if self.episode_frames >= self.prep.max_episode_frames:
-            self.truncated = True
         self.episode_return += reward
         self._stack[:-1] = self._stack[1:]
         self._push_observation()

@@ -122,8 +122,12 @@ def validate(cfg: Config) -> Game:
             raise ConfigError(f"{key}={value!r} is invalid; valid: {valid}")
 
     es, env, pol = cfg.es, cfg.env, cfg.policy
-    need(es.population > 0 and es.population % 2 == 0, "es.population", es.population,
-         "a positive even number (episodes per generation, in antithetic pairs)")
+    need(
+        es.population > 0 and es.population % 2 == 0,
+        "es.population",
+        es.population,
+        "a positive even number (episodes per generation, in antithetic pairs)",
+    )
     need(es.sigma > 0, "es.sigma", es.sigma, "a number > 0")
     need(es.learning_rate > 0, "es.learning_rate", es.learning_rate, "a number > 0")
     need(0 <= es.beta1 < 1, "es.beta1", es.beta1, "0 <= beta1 < 1")
@@ -133,41 +137,76 @@ def validate(cfg: Config) -> Game:
     need(es.rank_ties in RANK_TIES, "es.rank_ties", es.rank_ties, ", ".join(RANK_TIES))
     need(es.eval_episodes >= 0, "es.eval_episodes", es.eval_episodes, "an integer >= 0")
     cap = es.episode_cap
-    need(cap.mode in EPISODE_CAP_MODES, "es.episode_cap.mode", cap.mode, ", ".join(EPISODE_CAP_MODES))
+    need(
+        cap.mode in EPISODE_CAP_MODES, "es.episode_cap.mode", cap.mode, ", ".join(EPISODE_CAP_MODES)
+    )
     need(cap.minimum >= 1, "es.episode_cap.minimum", cap.minimum, "an integer >= 1")
-    need(cap.maximum >= cap.minimum, "es.episode_cap.maximum", cap.maximum,
-         f"an integer >= es.episode_cap.minimum ({cap.minimum})")
-    need(cap.minimum <= cap.initial <= cap.maximum, "es.episode_cap.initial", cap.initial,
-         f"between minimum ({cap.minimum}) and maximum ({cap.maximum})")
+    need(
+        cap.maximum >= cap.minimum,
+        "es.episode_cap.maximum",
+        cap.maximum,
+        f"an integer >= es.episode_cap.minimum ({cap.minimum})",
+    )
+    need(
+        cap.minimum <= cap.initial <= cap.maximum,
+        "es.episode_cap.initial",
+        cap.initial,
+        f"between minimum ({cap.minimum}) and maximum ({cap.maximum})",
+    )
     need(cap.ratio > 0, "es.episode_cap.ratio", cap.ratio, "a number > 0")
     need(es.noise.size > 0, "es.noise.size", es.noise.size, "a positive integer")
     need(env.frame_skip >= 1, "env.frame_skip", env.frame_skip, "an integer >= 1")
     need(env.noop_max >= 0, "env.noop_max", env.noop_max, "an integer >= 0")
     need(env.frame_stack >= 1, "env.frame_stack", env.frame_stack, "an integer >= 1")
-    need(env.max_episode_frames >= 1, "env.max_episode_frames", env.max_episode_frames,
-         "an integer >= 1")
-    need(env.repeat_action_probability == 0.0, "env.repeat_action_probability",
-         env.repeat_action_probability, "0.0 (the paper's protocol; sticky actions break "
-         "the determinism Algorithm 2 relies on)")
-    need(env.screen_size == 84, "env.screen_size", env.screen_size, "84 (the A3C FF network's input)")
+    need(
+        env.max_episode_frames >= 1,
+        "env.max_episode_frames",
+        env.max_episode_frames,
+        "an integer >= 1",
+    )
+    need(
+        env.repeat_action_probability == 0.0,
+        "env.repeat_action_probability",
+        env.repeat_action_probability,
+        "0.0 (the paper's protocol; sticky actions break the determinism Algorithm 2 relies on)",
+    )
+    need(
+        env.screen_size == 84, "env.screen_size", env.screen_size, "84 (the A3C FF network's input)"
+    )
     need(pol.name == "a3c_ff", "policy.name", pol.name, "a3c_ff")
     need(pol.padding in PADDINGS, "policy.padding", pol.padding, ", ".join(PADDINGS))
     need(pol.vbn_epsilon > 0, "policy.vbn_epsilon", pol.vbn_epsilon, "a number > 0")
-    need(pol.reference_batch_size >= 2, "policy.reference_batch_size", pol.reference_batch_size,
-         "an integer >= 2")
-    need(0 < pol.reference_keep_prob <= 1, "policy.reference_keep_prob",
-         pol.reference_keep_prob, "0 < p <= 1")
+    need(
+        pol.reference_batch_size >= 2,
+        "policy.reference_batch_size",
+        pol.reference_batch_size,
+        "an integer >= 2",
+    )
+    need(
+        0 < pol.reference_keep_prob <= 1,
+        "policy.reference_keep_prob",
+        pol.reference_keep_prob,
+        "0 < p <= 1",
+    )
     need(cfg.budget.frames > 0, "budget.frames", cfg.budget.frames, "a positive integer")
     gens = cfg.budget.generations
     need(gens is None or gens >= 1, "budget.generations", gens, "null or an integer >= 1")
     be = cfg.backend
     need(be.name in BACKENDS, "backend.name", be.name, ", ".join(BACKENDS))
-    need(be.workers is None or be.workers >= 1, "backend.workers", be.workers,
-         "an integer >= 1, or null for one per core")
+    need(
+        be.workers is None or be.workers >= 1,
+        "backend.workers",
+        be.workers,
+        "an integer >= 1, or null for one per core",
+    )
 
     from es_atari.policy import AtariPolicy  # the table must hold a whole perturbation
 
     dim = AtariPolicy(game.n_actions, env.frame_stack, env.screen_size, pol.padding).num_params
-    need(es.noise.size >= dim, "es.noise.size", es.noise.size,
-         f"at least the policy's {dim:,} parameters for {game.name}")
+    need(
+        es.noise.size >= dim,
+        "es.noise.size",
+        es.noise.size,
+        f"at least the policy's {dim:,} parameters for {game.name}",
+    )
     return game

@@ -112,7 +112,10 @@ class Replica:
         else:
             pair, sign = divmod(task.member, 2)
             theta = strategy.perturb(
-                self.state.theta, self.noise, int(self.indices[pair]), 1 - 2 * sign,
+                self.state.theta,
+                self.noise,
+                int(self.indices[pair]),
+                1 - 2 * sign,
                 self.params.sigma,
             )
         frozen = self.policy.freeze(theta)

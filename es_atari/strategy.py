@@ -95,12 +95,14 @@ def init_state(theta: np.ndarray) -> ESState:
 
 
 def ask(state: ESState, params: ESParams, noise_size: int, dim: int) -> np.ndarray:
-    """The noise-table slice starts of this generation's n pairs: a function of (seed, generation)."""
+    """This generation's n noise-table slice starts: a function of (seed, generation) only."""
     rng = np.random.default_rng([params.seed, STREAM_NOISE_INDICES, state.generation])
     return rng.integers(0, noise_size - dim + 1, size=params.pairs, dtype=np.int64)
 
 
-def perturb(theta: np.ndarray, noise: NoiseSource, index: int, sign: int, sigma: float) -> np.ndarray:
+def perturb(
+    theta: np.ndarray, noise: NoiseSource, index: int, sign: int, sigma: float
+) -> np.ndarray:
     """theta + sign * sigma * eps, eps = noise[index : index + dim], in float32."""
     eps = noise.get(index, theta.size)
     return theta + np.float32(sign * sigma) * eps
@@ -164,9 +166,7 @@ def estimate_gradient(
     return g
 
 
-def adam_step(
-    adam: AdamState, grad: np.ndarray, params: ESParams
-) -> tuple[np.ndarray, AdamState]:
+def adam_step(adam: AdamState, grad: np.ndarray, params: ESParams) -> tuple[np.ndarray, AdamState]:
     """One step of the reference code's Adam (es_distributed/optimizers.py), minimising `grad`.
 
     Bias correction is folded into the step size, a = lr * sqrt(1 - b2^t) / (1 - b1^t), and

@@ -33,7 +33,15 @@ log = logging.getLogger("es_atari")
 STREAM_REFERENCE_BATCH = 1  # random play for the VBN batch
 STREAM_NOOPS = 2  # per generation: the no-op count of every episode
 
-PACKAGES = ("es-atari", "numpy", "torch", "gymnasium", "ale-py", "hydra-core", "opencv-python-headless")
+PACKAGES = (
+    "es-atari",
+    "numpy",
+    "torch",
+    "gymnasium",
+    "ale-py",
+    "hydra-core",
+    "opencv-python-headless",
+)
 
 
 class ReplicaDivergenceError(RuntimeError):
@@ -86,8 +94,10 @@ def train(cfg: DictConfig, run_dir: Path, hydra_files: dict[str, str] | None = N
     typed = OmegaConf.to_object(cfg)
     game = validate(typed)  # ConfigError before anything is written
     config: dict[str, Any] = OmegaConf.to_container(cfg, resolve=True)  # type: ignore[assignment]
-    workers = 1 if config["backend"]["name"] == "serial" else (
-        config["backend"]["workers"] or default_workers()
+    workers = (
+        1
+        if config["backend"]["name"] == "serial"
+        else (config["backend"]["workers"] or default_workers())
     )
     hydra_files = hydra_files or {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True)}
     prepare_run_dir(run_dir, cfg, hydra_files)
@@ -112,8 +122,12 @@ def _train(
     noise = es["noise"]
     t0 = time.perf_counter()
     ensure_table(noise["cache_dir"], noise["size"], noise["seed"])
-    log.info("noise table: %s values from seed %d (%.1fs)", f"{noise['size']:,}", noise["seed"],
-             time.perf_counter() - t0)
+    log.info(
+        "noise table: %s values from seed %d (%.1fs)",
+        f"{noise['size']:,}",
+        noise["seed"],
+        time.perf_counter() - t0,
+    )
 
     env = make_env(config, game.ale_id)
     policy = make_policy(config, env.n_actions)
@@ -143,9 +157,15 @@ def _train(
             "started": status["started"],
         },
     )
-    log.info("%s (%s): %s parameters, %d actions; VBN batch of %d from %s random-play frames",
-             game.name, game.ale_id, f"{policy.num_params:,}", game.n_actions, len(batch),
-             f"{ref_frames:,}", )
+    log.info(
+        "%s (%s): %s parameters, %d actions; VBN batch of %d from %s random-play frames",
+        game.name,
+        game.ale_id,
+        f"{policy.num_params:,}",
+        game.n_actions,
+        len(batch),
+        f"{ref_frames:,}",
+    )
 
     spec = ReplicaSpec(config, game.ale_id, str(run_dir))
     backend = make_backend(config["backend"]["name"], spec, workers)
@@ -166,7 +186,11 @@ def _generations(config, backend, run_dir: Path, status: dict[str, Any]) -> None
     es, budget = config["es"], config["budget"]
     cap_cfg = es["episode_cap"]
     cap_params = strategy.EpisodeCapParams(
-        cap_cfg["mode"], cap_cfg["initial"], cap_cfg["ratio"], cap_cfg["minimum"], cap_cfg["maximum"]
+        cap_cfg["mode"],
+        cap_cfg["initial"],
+        cap_cfg["ratio"],
+        cap_cfg["minimum"],
+        cap_cfg["maximum"],
     )
     progress = runlog.ProgressLog(run_dir / runlog.PROGRESS_FILE)
     population, pairs = es["population"], es["population"] // 2
@@ -177,8 +201,12 @@ def _generations(config, backend, run_dir: Path, status: dict[str, Any]) -> None
     while True:
         gen_start = time.perf_counter()
         results = backend.evaluate(generation_tasks(config, generation, cap))
-        pop = sorted((r for r in results if r.task.member != EVAL_MEMBER), key=lambda r: r.task.member)
-        evals = sorted((r for r in results if r.task.member == EVAL_MEMBER), key=lambda r: r.task.slot)
+        pop = sorted(
+            (r for r in results if r.task.member != EVAL_MEMBER), key=lambda r: r.task.member
+        )
+        evals = sorted(
+            (r for r in results if r.task.member == EVAL_MEMBER), key=lambda r: r.task.slot
+        )
         if [r.task.member for r in pop] != list(range(population)):
             raise RuntimeError(f"generation {generation}: results do not cover the population")
         returns = np.array([r.episode.episode_return for r in pop], dtype=np.float64)
@@ -227,9 +255,15 @@ def _generations(config, backend, run_dir: Path, status: dict[str, Any]) -> None
         status.update(generation=generation, frames=frames, updated=time.time())
         runlog.write_json(run_dir / runlog.STATUS_FILE, status)
         log.info(
-            "gen %4d | frames %11s | %6.0f fps | pop mean %7.1f max %7.1f | eval %s | cap %d | %.1fs",
-            generation, f"{frames:,}", row["frames_per_s"], row["pop_return_mean"],
-            row["pop_return_max"], "   -  " if eval_mean is None else f"{eval_mean:7.1f}", cap, gen_s,
+            "gen %4d | frames %11s | %6.0f fps | pop mean %7.1f max %7.1f | eval %s | cap %d | %.1fs",  # noqa: E501
+            generation,
+            f"{frames:,}",
+            row["frames_per_s"],
+            row["pop_return_mean"],
+            row["pop_return_max"],
+            "   -  " if eval_mean is None else f"{eval_mean:7.1f}",
+            cap,
+            gen_s,
         )
         cap = strategy.next_episode_cap(cap, lengths, cap_params)
         generation += 1
@@ -237,5 +271,3 @@ def _generations(config, backend, run_dir: Path, status: dict[str, Any]) -> None
             break
         if budget["generations"] is not None and generation >= budget["generations"]:
             break
-
-

@@ -16,6 +16,7 @@ emulator state) and with one BLAS/OpenMP thread each.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import traceback
@@ -60,10 +61,8 @@ def _worker_main(conn: Connection, spec: ReplicaSpec) -> None:
     except (EOFError, KeyboardInterrupt):
         return
     except BaseException:
-        try:
+        with contextlib.suppress(OSError):  # the driver may be gone already
             _send(conn, ("error", traceback.format_exc()))
-        except OSError:
-            pass
 
 
 class _Worker:
@@ -147,10 +146,8 @@ class PoolBackend:
     def close(self) -> None:
         for worker in self._workers:
             if worker.process.is_alive():
-                try:
+                with contextlib.suppress(OSError):
                     _send(worker.conn, ("stop",))
-                except OSError:
-                    pass
         for worker in self._workers:
             worker.process.join(timeout=10)
             if worker.process.is_alive():

@@ -1,0 +1,44 @@
+# es-atari. `make reproduce GAME=Pong` trains one game; `make test` runs the tests.
+# Both create .venv and install into it on first use (CPU torch 2.13.0 first, so pip never
+# pulls a multi-GB CUDA build), then reuse it.
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+
+GAME    ?= Pong
+BUDGET  ?= local
+SEED    ?= 0
+BACKEND ?= pool
+ARGS    ?=
+
+.PHONY: install test lint format reproduce clean-venv
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check torch==2.13.0
+	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[dev]"
+	touch $@
+
+test: install
+	$(PY) -m pytest -q
+
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: install
+	$(VENV)/bin/ruff format .
+	$(VENV)/bin/ruff check --fix .
+
+# One game end to end. The run lands in runs/<budget>/<Game>/seed=<n>; a second call with the
+# same GAME, BUDGET and SEED is refused rather than overwrite it.
+reproduce: install
+	$(PY) -m es_atari game='"$(GAME)"' budget=$(BUDGET) seed=$(SEED) backend=$(BACKEND) \
+	  'hydra.run.dir=runs/$(BUDGET)/$${slug:$${game}}/seed=$(SEED)' $(ARGS)
+
+clean-venv:
+	rm -rf $(VENV)

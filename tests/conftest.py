@@ -1,0 +1,26 @@
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def noise_cache(tmp_path_factory) -> Path:
+    """Tests build their tiny noise tables in a private cache, never in the user's."""
+    path = tmp_path_factory.mktemp("noise-cache")
+    os.environ["ES_ATARI_CACHE"] = str(path)
+    return path
+
+
+def make_config(*overrides: str) -> DictConfig:
+    import es_atari.__main__  # noqa: F401  (registers the schema and the slug resolver)
+
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
+        return compose(config_name="config", overrides=list(overrides))

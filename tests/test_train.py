@@ -1,0 +1,132 @@
+"""End to end at the smoke budget: determinism across backends, the run log, refusals."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from es_atari import runlog
+from es_atari.train import train
+
+from .conftest import ROOT, make_config
+
+SMOKE = ("budget=smoke", "game=Pong", "seed=0")
+
+
+def run(tmp_path, name, *overrides):
+    return train(make_config(*SMOKE, *overrides), tmp_path / name)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("runs")
+    return {
+        "serial": run(tmp, "serial", "backend=serial"),
+        "pool1": run(tmp, "pool1", "backend=pool", "backend.workers=1"),
+        "pool2": run(tmp, "pool2", "backend=pool", "backend.workers=2"),
+    }
+
+
+@pytest.mark.slow
+def test_theta_identical_across_backends_and_worker_counts(runs):
+    shas = {
+        name: pd.read_csv(d / runlog.PROGRESS_FILE)["theta_sha256"].tolist()
+        for name, d in runs.items()
+    }
+    assert len(shas["serial"]) == 3
+    assert shas["serial"] == shas["pool1"] == shas["pool2"]
+    assert len(set(shas["serial"])) == 3  # theta moved every generation
+    finals = [np.load(d / runlog.FINAL_THETA_FILE) for d in runs.values()]
+    assert all(np.array_equal(finals[0], f) for f in finals[1:])
+
+
+@pytest.mark.slow
+def test_progress_log_schema_and_counts(runs):
+    d = runs["pool2"]
+    df = pd.read_csv(d / runlog.PROGRESS_FILE)
+    assert list(df.columns) == list(runlog.PROGRESS_COLUMNS)
+    assert df["generation"].tolist() == [0, 1, 2]
+    assert (df["episodes"] == 8 * (df["generation"] + 1)).all()
+    per_gen = df["frames"].diff().fillna(df["frames"].iloc[0])
+    steps = df["steps"].diff().fillna(df["steps"].iloc[0])
+    # at most a 150-step cap, 4 frames per step, plus no-ops (<= 30) and FIRE (4) per episode
+    assert (steps <= 8 * 150).all() and (per_gen <= steps * 4 + 8 * 34).all()
+    assert (per_gen >= steps * 4).all()
+    assert df["eval_frames"].is_monotonic_increasing and df["eval_episodes"].eq(1).all()
+    assert df["theta_sha256"].str.fullmatch("[0-9a-f]{64}").all()
+    assert (df["bytes_per_worker"] < 20_000).all()  # scalars only: a parameter vector is 4 MB
+    theta = np.load(d / runlog.FINAL_THETA_FILE)
+    import hashlib
+
+    assert hashlib.sha256(theta.tobytes()).hexdigest() == df["theta_sha256"].iloc[-1]
+    status = runlog.read_json(d / runlog.STATUS_FILE)
+    assert status["state"] == "finished" and status["frames"] == df["frames"].iloc[-1]
+    meta = runlog.read_json(d / runlog.RUN_FILE)
+    assert meta["n_params"] == 1_005_670 and meta["ale_id"] == "ALE/Pong-v5"
+    assert (d / ".hydra" / "config.yaml").exists()
+    assert runlog.load_reference_batch(d / runlog.REFERENCE_BATCH_FILE).shape == (128, 4, 84, 84)
+
+
+def test_schema_documented():
+    doc = (ROOT / "docs" / "run-logs.md").read_text()
+    assert runlog.schema_markdown() in doc
+
+
+def test_every_budget_composes_and_validates():
+    from omegaconf import OmegaConf
+
+    from es_atari.config import validate
+
+    for budget in ("smoke", "local", "paper"):
+        cfg = make_config(f"budget={budget}")
+        assert validate(OmegaConf.to_object(cfg)).name == "Pong"
+    paper = make_config("budget=paper")
+    assert paper.budget.frames == 1_000_000_000 and paper.es.population == 5000
+    assert paper.es.noise.size == 250_000_000 and paper.es.sigma == 0.02
+
+
+def cli(*args, cwd=ROOT):
+    return subprocess.run(
+        [sys.executable, "-m", "es_atari", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=120,
+    )
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        ("es.sigma=0", "es.sigma=0.0 is invalid"),
+        ("es.population=7", "es.population=7 is invalid"),
+        ("es.population=-2", "es.population=-2 is invalid"),
+        ("backend.workers=0", "backend.workers=0 is invalid"),
+        ("game=Pongg", "'Pong'"),
+        ("es.rank_ties=dense", "valid: average, ordinal"),
+    ],
+)
+def test_bad_values_refused_in_one_line(tmp_path, override, needle):
+    out = cli("budget=smoke", override, f"hydra.run.dir={tmp_path / 'r'}")
+    assert out.returncode == 2
+    assert needle in out.stderr
+    assert "Traceback" not in out.stderr + out.stdout
+    errors = [line for line in out.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1
+    assert not (tmp_path / "r").exists()  # a refused command leaves nothing behind
+
+
+def test_existing_run_directory_is_never_overwritten(tmp_path):
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / runlog.PROGRESS_FILE).write_text("generation\n0\n")
+    (d / ".hydra").mkdir()
+    (d / ".hydra" / "config.yaml").write_text("precious: true\n")
+    out = cli("budget=smoke", f"hydra.run.dir={d}")
+    assert out.returncode == 2 and "already holds a run" in out.stderr
+    assert (d / runlog.PROGRESS_FILE).read_text() == "generation\n0\n"
+    assert (d / ".hydra" / "config.yaml").read_text() == "precious: true\n"
