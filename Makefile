@@ -38,7 +38,7 @@ format: install
 # same GAME, BUDGET and SEED is refused rather than overwrite it.
 reproduce: install
 	$(PY) -m es_atari game='"$(GAME)"' budget=$(BUDGET) seed=$(SEED) backend=$(BACKEND) \
-	  'hydra.run.dir=runs/$(BUDGET)/$${slug:$${game}}/seed=$(SEED)' $(ARGS)
+	  'hydra.run.dir="runs/$(BUDGET)/$${slug:$${game}}/seed=$(SEED)"' $(ARGS)
 
 clean-venv:
 	rm -rf $(VENV)
