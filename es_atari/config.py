@@ -15,7 +15,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from es_atari.games import Game, UnknownGameError, resolve_game
-from es_atari.policy import PADDINGS
+from es_atari.policy import FORWARDS, PADDINGS
 from es_atari.strategy import EPISODE_CAP_MODES, RANK_TIES
 
 
@@ -41,6 +41,8 @@ class PolicyConfig:
     vbn_epsilon: float = MISSING
     reference_batch_size: int = MISSING
     reference_keep_prob: float = MISSING
+    forward: str = MISSING
+    refresh_every: int = MISSING
 
 
 @dataclass
@@ -175,6 +177,8 @@ def validate(cfg: Config) -> Game:
     )
     need(pol.name == "a3c_ff", "policy.name", pol.name, "a3c_ff")
     need(pol.padding in PADDINGS, "policy.padding", pol.padding, ", ".join(PADDINGS))
+    need(pol.forward in FORWARDS, "policy.forward", pol.forward, ", ".join(FORWARDS))
+    need(pol.refresh_every >= 1, "policy.refresh_every", pol.refresh_every, "an integer >= 1")
     need(pol.vbn_epsilon > 0, "policy.vbn_epsilon", pol.vbn_epsilon, "a number > 0")
     need(
         pol.reference_batch_size >= 2,

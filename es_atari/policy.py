@@ -35,6 +35,7 @@ import torch
 import torch.nn.functional as F
 
 PADDINGS = ("same", "valid")
+FORWARDS = ("numba", "torch")
 
 
 @dataclass(frozen=True)
@@ -162,7 +163,8 @@ class AtariPolicy:
         """The fixed VBN reference batch: (B, 4, 84, 84) uint8 observations from random play."""
         if observations.dtype != np.uint8 or observations.shape[1:] != self.obs_shape:
             raise ValueError(f"reference batch must be uint8 (B, {self.obs_shape}) observations")
-        self._reference = torch.from_numpy(observations.astype(np.float32) / 255.0)
+        # Scaled and padded once: every episode passes this batch through the network.
+        self._reference = F.pad(torch.from_numpy(observations).float() / 255.0, self._pads[0])
 
     def vbn_stats(self, theta: np.ndarray) -> VBNStats:
         """The reference batch's statistics at each VBN layer under this theta."""
@@ -173,13 +175,24 @@ class AtariPolicy:
         with torch.inference_mode():
             x = self._reference
             for i in (1, 2, 3):
-                x = self._linear_part(i, x, w)
+                if i == 1:
+                    x = F.conv2d(x, w["conv1.weight"], stride=self.CONVS[0][2])
+                else:
+                    x = self._linear_part(i, x, w)
+                # Two passes (mean, then the mean square of the centred values, which are
+                # also the next layer's input): several times faster on CPU than
+                # torch.var_mean's strided reduction over (batch, height, width).
                 dims = (0, 2, 3) if x.dim() == 4 else (0,)
-                mean = x.mean(dim=dims)
-                var = x.var(dim=dims, unbiased=False)
-                means.append(mean)
+                mean = x.mean(dim=dims, keepdim=True)
+                centred = x - mean
+                var = (centred * centred).mean(dim=dims)
+                means.append(mean.flatten())
                 variances.append(var)
-                x = F.relu(self._normalise(x, mean, var, w[f"vbn{i}.gamma"], w[f"vbn{i}.beta"]))
+                if i < 3:  # the last layer's normalised output is not needed
+                    shape = (1, -1, 1, 1) if x.dim() == 4 else (1, -1)
+                    scale = w[f"vbn{i}.gamma"] / torch.sqrt(var + self.vbn_epsilon)
+                    x = centred.mul_(scale.view(shape)).add_(w[f"vbn{i}.beta"].view(shape))
+                    x = x.relu_()
         return VBNStats(tuple(means), tuple(variances))  # type: ignore[arg-type]
 
     def logits(self, theta: np.ndarray, observations: np.ndarray, stats: VBNStats) -> np.ndarray:
@@ -207,7 +220,9 @@ class AtariPolicy:
 
     # -- the per-episode policy ---------------------------------------------------------------
 
-    def freeze(self, theta: np.ndarray) -> FrozenPolicy:
+    def freeze(
+        self, theta: np.ndarray, forward: str = "numba", refresh_every: int = 100
+    ) -> FrozenPolicy | TorchFrozenPolicy:
         """The policy for one episode: VBN statistics computed once and folded into the weights.
 
         Per layer, BN(Wx) = (Wx - mean) * s + beta with s = gamma / sqrt(var + eps) equals
@@ -228,11 +243,17 @@ class AtariPolicy:
                     weight = weight / 255.0
                 folded.append((weight.contiguous(), (beta - stats.means[i] * scale).contiguous()))
             folded.append((w["out.weight"].clone(), w["out.bias"].clone()))
-        return FrozenPolicy(folded, self._pads, tuple(s for _, _, s in self.CONVS))
+        strides = tuple(s for _, _, s in self.CONVS)
+        if forward == "torch":
+            return TorchFrozenPolicy(folded, self._pads, strides)
+        if forward != "numba":
+            raise ValueError(f"forward={forward!r}; valid: {', '.join(FORWARDS)}")
+        return FrozenPolicy(folded, self._pads, strides, self.obs_shape, refresh_every)
 
 
-class FrozenPolicy:
-    """Greedy actions from folded weights; batch 1, no autograd."""
+class TorchFrozenPolicy:
+    """Greedy actions from folded weights with torch at batch 1 (kept as the benchmark's
+    baseline for the numba kernel, and for batched logits)."""
 
     def __init__(self, layers, pads, strides) -> None:
         (self._w1, self._b1), (self._w2, self._b2), (self._w3, self._b3), (self._wo, self._bo) = (
@@ -258,3 +279,142 @@ class FrozenPolicy:
         x = F.relu(F.conv2d(F.pad(x, self._pads[1]), self._w2, self._b2, stride=self._strides[1]))
         x = F.relu(F.linear(x.flatten(1), self._w3, self._b3))
         return F.linear(x, self._wo, self._bo)
+
+
+class FrozenPolicy:
+    """Greedy actions from folded weights through the incremental numba forward
+    (es_atari/kernels.py).
+
+    Stateful within an episode: a step whose stack is the previous one shifted by one new frame
+    is evaluated incrementally from what changed; any other observation (the first of an
+    episode, or an unrelated one) and every `refresh_every`-th step is evaluated densely. The
+    stack check is an exact comparison of frames, so actions never depend on stale state.
+    """
+
+    def __init__(self, layers, pads, strides, obs_shape, refresh_every: int = 100) -> None:
+        from es_atari import kernels
+
+        self._kernels = kernels
+        (w1, b1), (w2, b2), (w3, b3), (wo, bo) = layers
+        f1, positions, k1, _ = w1.shape
+        f2, _, k2, _ = w2.shape
+        _, size, _ = obs_shape
+        (p1, q1), (p2, q2) = pads[0][:2], pads[1][:2]
+        s1 = (size + p1 + q1 - k1) // strides[0] + 1
+        s2 = (s1 + p2 + q2 - k2) // strides[1] + 1
+        hidden = w3.shape[0]
+        contiguous = np.ascontiguousarray
+        self._w1s = contiguous(w1.permute(1, 2, 3, 0).numpy())  # (P, k, k, F1)
+        self._w1m = contiguous(w1.reshape(f1, -1).numpy())  # (F1, P*k*k)
+        self._w2s = contiguous(w2.permute(1, 2, 3, 0).numpy())  # (F1, k, k, F2)
+        self._w2m = contiguous(w2.reshape(f2, -1).numpy())  # (F2, F1*k*k)
+        # fc rows in HWC order: row (y, x, c) is torch's flattened input c * S2 * S2 + y * S2 + x
+        self._w3t = contiguous(
+            w3.view(hidden, f2, s2, s2).permute(2, 3, 1, 0).reshape(-1, hidden).numpy()
+        )
+        self._b1, self._b2, self._b3 = b1.numpy(), b2.numpy(), b3.numpy()
+        self._wo, self._bo = contiguous(wo.numpy()), bo.numpy()
+        self._geometry = (p1, strides[0], p2, strides[1])
+        self._refresh_every = refresh_every
+        pixels = size * size
+        self._prev = np.zeros((size, size), np.uint8)
+        self._ys = np.zeros((positions, pixels), np.int64)
+        self._xs = np.zeros((positions, pixels), np.int64)
+        self._ds = np.zeros((positions, pixels), np.float32)
+        self._counts = np.zeros(positions, np.int64)
+        self._padded = np.zeros((positions, size + p1 + q1, size + p1 + q1), np.uint8)
+        self._cols1 = np.empty((positions * k1 * k1, s1 * s1), np.float32)
+        self._out1 = np.empty((f1, s1 * s1), np.float32)
+        self._z1 = np.zeros((s1, s1, f1), np.float32)
+        self._h1 = np.zeros((s1 + p2 + q2, s1 + p2 + q2, f1), np.float32)
+        self._cols2 = np.empty((f1 * k2 * k2, s2 * s2), np.float32)
+        self._out2 = np.empty((f2, s2 * s2), np.float32)
+        self._z2 = np.zeros((s2, s2, f2), np.float32)
+        self._h2 = np.zeros(s2 * s2 * f2, np.float32)
+        self._z3 = np.zeros(hidden, np.float32)
+        self._logits = np.empty(wo.shape[0], np.float32)
+        self._last = np.zeros(obs_shape, np.uint8)
+        self._slot = 0
+        self._since_refresh = -1  # no state yet
+
+    def act(self, observation: np.ndarray) -> int:
+        """The greedy action for one (4, 84, 84) uint8 observation (ties: the lowest index)."""
+        k = self._kernels
+        p1, stride1, p2, stride2 = self._geometry
+        shifted = 0 <= self._since_refresh < self._refresh_every - 1 and np.array_equal(
+            observation[:-1], self._last[1:]
+        )
+        self._slot = (self._slot + 1) % self._counts.size
+        if shifted:
+            action = k.step(
+                observation[-1],
+                self._slot,
+                self._prev,
+                self._ys,
+                self._xs,
+                self._ds,
+                self._counts,
+                p1,
+                stride1,
+                self._w1s,
+                self._z1,
+                self._b1,
+                self._h1,
+                p2,
+                stride2,
+                self._w2s,
+                self._z2,
+                self._b2,
+                self._h2,
+                self._w3t,
+                self._z3,
+                self._b3,
+                self._wo,
+                self._bo,
+                self._logits,
+            )
+            self._since_refresh += 1
+        else:
+            action = k.refresh(
+                observation,
+                self._slot,
+                self._prev,
+                self._ys,
+                self._xs,
+                self._ds,
+                self._counts,
+                self._padded,
+                self._cols1,
+                self._w1m,
+                p1,
+                stride1,
+                self._z1,
+                self._b1,
+                self._h1,
+                p2,
+                stride2,
+                self._cols2,
+                self._w2m,
+                self._z2,
+                self._b2,
+                self._h2,
+                self._w3t,
+                self._z3,
+                self._wo,
+                self._bo,
+                self._b3,
+                self._logits,
+                self._out1,
+                self._out2,
+            )
+            self._since_refresh = 0
+        self._last[:] = observation
+        return int(action)
+
+    def logits(self, observations: np.ndarray) -> np.ndarray:
+        """(B, 4, 84, 84) uint8 -> (B, A) float32, one observation at a time, in order."""
+        out = np.empty((len(observations), self._logits.size), np.float32)
+        for i, obs in enumerate(observations):
+            self.act(obs)
+            out[i] = self._logits
+        return out

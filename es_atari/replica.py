@@ -82,7 +82,7 @@ class Replica:
         # keep every replica's arithmetic identical.
         torch.set_num_threads(1)
         cv2.setNumThreads(1)
-        cfg = spec.config
+        cfg = self.config = spec.config
         self.env = make_env(cfg, spec.ale_id)
         self.policy = make_policy(cfg, self.env.n_actions)
         self.policy.set_reference_batch(
@@ -118,7 +118,8 @@ class Replica:
                 1 - 2 * sign,
                 self.params.sigma,
             )
-        frozen = self.policy.freeze(theta)
+        pol = self.config["policy"]
+        frozen = self.policy.freeze(theta, pol["forward"], pol["refresh_every"])
         return Result(task, run_episode(self.env, frozen, task.noops, task.step_cap))
 
     def tell(self, generation: int, returns: np.ndarray) -> strategy.TellInfo:

@@ -96,3 +96,35 @@ def test_greedy_actions_vary_with_the_screen(policy, frames):
     """VBN's purpose: a randomly initialised net does not play one action whatever it sees."""
     actions = {policy.freeze(policy.init_theta(0)).act(obs) for obs in frames}
     assert len(actions) > 1
+
+
+@pytest.mark.parametrize("ale_id", ["ALE/Pong-v5", "ALE/Seaquest-v5"])
+def test_incremental_forward_matches_unfolded_on_real_trajectories(ale_id):
+    """The numba delta forward (and the torch folded one) against the unfolded network, on a
+    played trajectory: the incremental path, its refreshes and an episode reset."""
+    env = AtariEnv(ale_id, Preprocessing())
+    policy = AtariPolicy(env.n_actions)
+    batch, _ = collect_reference_batch(env, 128, 0.05, np.random.default_rng(0), 30)
+    policy.set_reference_batch(batch)
+    rng = np.random.default_rng(1)
+    theta = policy.init_theta(0)
+    theta = theta + 0.02 * rng.standard_normal(theta.size).astype(np.float32)
+    frames = []
+    for noops in (5, 17):  # two episodes back to back: the second starts with a fresh stack
+        obs = env.reset(noops)
+        frames.append(obs.copy())
+        for _ in range(350):
+            obs, _, done = env.step(int(rng.integers(env.n_actions)))
+            frames.append(obs.copy())
+            if done:
+                break
+    frames = np.stack(frames)
+    reference = policy.logits(theta, frames, policy.vbn_stats(theta))
+    for forward in ("numba", "torch"):
+        frozen = policy.freeze(theta, forward, refresh_every=64)
+        logits = frozen.logits(frames)
+        np.testing.assert_allclose(logits, reference, rtol=1e-3, atol=5e-4)
+        assert (logits.argmax(axis=1) == reference.argmax(axis=1)).mean() >= 0.99
+    # and the incremental path really ran: a refresh at every step gives the same actions
+    dense = policy.freeze(theta, "numba", refresh_every=1).logits(frames)
+    np.testing.assert_allclose(dense, reference, rtol=1e-3, atol=5e-4)

@@ -4,3 +4,8 @@ padding: same                # TF "SAME" like the reference code: 1,005,670 para
 vbn_epsilon: 0.001           # reference code's batch-norm epsilon (1e-3)
 reference_batch_size: 128    # reference code: 128 observations from random play, once per run
 reference_keep_prob: 0.01    # reference code keeps each random-play observation with p = 0.01
+# How a step's forward is computed (es_atari/kernels.py); both give the network's actions to
+# float rounding. numba: incremental from what changed since the last frame, ~6x faster than
+# torch at batch 1; torch: folded weights at batch 1, the baseline.
+forward: numba
+refresh_every: 100           # numba: recompute densely every 100 steps to bound float drift
