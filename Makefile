@@ -13,7 +13,7 @@ SEED    ?= 0
 BACKEND ?= pool
 ARGS    ?=
 
-.PHONY: install test lint format reproduce clean-venv
+.PHONY: install test lint format reproduce bench clean-venv
 
 install: $(STAMP)
 
@@ -39,6 +39,11 @@ format: install
 reproduce: install
 	$(PY) -m es_atari game='"$(GAME)"' budget=$(BUDGET) seed=$(SEED) backend=$(BACKEND) \
 	  'hydra.run.dir="runs/$(BUDGET)/$${slug:$${game}}/seed=$(SEED)"' $(ARGS)
+
+# Throughput: emulator ceiling, policy cost, training with 1 and all workers, update cost,
+# memory. Prints a table and writes runs/bench/<Game>.json. About 5 minutes on 2 cores.
+bench: install
+	$(PY) -m es_atari.bench --game "$(GAME)" $(ARGS)
 
 clean-venv:
 	rm -rf $(VENV)

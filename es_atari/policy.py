@@ -344,6 +344,7 @@ class FrozenPolicy:
         shifted = 0 <= self._since_refresh < self._refresh_every - 1 and np.array_equal(
             observation[:-1], self._last[1:]
         )
+        self._last[:] = observation
         self._slot = (self._slot + 1) % self._counts.size
         if shifted:
             action = k.step(
@@ -408,7 +409,6 @@ class FrozenPolicy:
                 self._out2,
             )
             self._since_refresh = 0
-        self._last[:] = observation
         return int(action)
 
     def logits(self, observations: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ directory, so no parameter vector crosses a process boundary, not even at start-
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,7 @@ class Task:
 class Result:
     task: Task
     episode: Episode
+    seconds: float  # time the replica spent on the task (perturbation, VBN, episode)
 
 
 def es_params(config: dict[str, Any]) -> strategy.ESParams:
@@ -107,6 +109,7 @@ class Replica:
                 f"task for generation {task.generation} sent to a replica at "
                 f"generation {self.state.generation}"
             )
+        start = time.perf_counter()
         if task.member == EVAL_MEMBER:
             theta = self.state.theta
         else:
@@ -120,7 +123,8 @@ class Replica:
             )
         pol = self.config["policy"]
         frozen = self.policy.freeze(theta, pol["forward"], pol["refresh_every"])
-        return Result(task, run_episode(self.env, frozen, task.noops, task.step_cap))
+        episode = run_episode(self.env, frozen, task.noops, task.step_cap)
+        return Result(task, episode, time.perf_counter() - start)
 
     def tell(self, generation: int, returns: np.ndarray) -> strategy.TellInfo:
         if generation != self.state.generation:

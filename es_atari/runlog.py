@@ -61,6 +61,8 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "theta_sha256": "sha256 hex digest of theta's float32 bytes after the update "
     "(identical in every replica; checked each generation)",
     "workers": "replicas that evaluated this generation",
+    "busy_frac": "time the workers spent on episodes / (workers x generation_s); the rest is "
+    "waiting at the generation's end, the update and messaging",
     "worker_failures": "worker processes lost this generation (the run stops on any)",
     "bytes_per_worker": "bytes a worker sent and received this generation (mean over workers); "
     "scalars only, no parameter vectors",

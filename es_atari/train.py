@@ -248,6 +248,7 @@ def _generations(config, backend, run_dir: Path, status: dict[str, Any]) -> None
             "theta_norm": info.theta_norm,
             "theta_sha256": info.theta_sha256,
             "workers": backend.workers,
+            "busy_frac": round(sum(r.seconds for r in results) / (backend.workers * gen_s), 4),
             "worker_failures": 0,
             "bytes_per_worker": int(np.mean(traffic)),
         }
