@@ -4,15 +4,34 @@
 # work by es_atari.config.validate.
 defaults:
   - base_config
+  - _self_             # this file's values first, so that the budget presets can override them
   - env: atari
   - policy: a3c_ff
   - es: openai
   - backend: pool
-  - budget: local      # presets set several es.* values; they come after es so they win
-  - _self_
+  - budget: local      # presets set several es.*, checkpoint.* and evaluate.* values
 
 game: Pong             # a Table 2 name ("Q*Bert", "Montezuma's Revenge") or an ALE id
 seed: 0                # seeds theta's initialisation, noise indices, no-ops and the VBN batch
+
+checkpoint:
+  every: 10            # generations between checkpoints; one is also written at every exit
+  keep: 3              # newest checkpoints kept (a damaged newest one falls back to the next)
+
+# The Table 2 protocol (paper: "averaged over 10 re-runs with up to 30 random initial no-ops";
+# the standard 108,000-frame cap of Mnih et al.), run at the end of training and by
+# `python -m es_atari.evaluate <run_dir>`.
+evaluate:
+  at_end: true
+  episodes: 10
+  noop_max: 30
+  max_frames: 108000
+  workers: null        # one process per core
+  video: false         # true: also write eval_episode0.gif, the first episode
+  video_max_steps: 1500  # agent steps in the GIF (100 s of play at 15 images per second)
+
+resume:
+  allow_config_change: false  # true: resume even though result-changing keys differ
 
 hydra:
   job:

@@ -52,9 +52,21 @@ def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     fresh = not is_run_dir(run_dir)
     files = {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True), **_hydra_files()}
+    from es_atari.evaluate import EvaluationError
+    from es_atari.train import Interrupted
+
     try:
         train(cfg, run_dir, files)
-    except (ConfigError, RunDirError) as e:
+    except Interrupted as e:
+        print(str(e), file=sys.stderr)
+        sys.exit(128 + e.signum)
+    except KeyboardInterrupt:
+        print(
+            "stopped at once; the last checkpoint is kept. Run the same command to continue",
+            file=sys.stderr,
+        )
+        sys.exit(130)
+    except (ConfigError, RunDirError, EvaluationError) as e:
         print(f"error: {e}", file=sys.stderr)
         # Hydra made the directory (and its log) before we could check the config: remove it if
         # it is ours and empty of results, so a refused command leaves nothing behind.
@@ -63,5 +75,26 @@ def main(cfg: DictConfig) -> None:
         sys.exit(2)
 
 
+def _preflight(argv: list[str]) -> None:
+    """Hydra creates the run directory before any code of ours runs; a directory that cannot be
+    created would end in Hydra's traceback hint. Check an explicit hydra.run.dir first."""
+    for arg in argv:
+        if arg.startswith("hydra.run.dir="):
+            path = Path(arg.split("=", 1)[1].strip("'\""))
+            if "${" in str(path):
+                return
+            ancestor = path
+            while not ancestor.exists() and ancestor != ancestor.parent:
+                ancestor = ancestor.parent
+            if not ancestor.is_dir() or not os.access(ancestor, os.W_OK):
+                print(
+                    f"error: run directory {path} is not writable: {ancestor} is not a "
+                    "writable directory",
+                    file=sys.stderr,
+                )
+                sys.exit(2)
+
+
 if __name__ == "__main__":
+    _preflight(sys.argv[1:])
     main()

@@ -91,6 +91,28 @@ class BackendConfig:
 
 
 @dataclass
+class CheckpointConfig:
+    every: int = MISSING  # generations between checkpoints (and one at every exit)
+    keep: int = MISSING  # newest checkpoints kept
+
+
+@dataclass
+class EvaluateConfig:
+    at_end: bool = MISSING  # run the evaluation when training finishes
+    episodes: int = MISSING
+    noop_max: int = MISSING
+    max_frames: int = MISSING
+    workers: int | None = None  # None: one per core
+    video: bool = MISSING
+    video_max_steps: int = MISSING
+
+
+@dataclass
+class ResumeConfig:
+    allow_config_change: bool = False  # resume even if result-changing keys differ
+
+
+@dataclass
 class Config:
     game: str = MISSING
     seed: int = MISSING
@@ -99,6 +121,9 @@ class Config:
     es: ESConfig = field(default_factory=ESConfig)
     budget: BudgetConfig = field(default_factory=BudgetConfig)
     backend: BackendConfig = field(default_factory=BackendConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    resume: ResumeConfig = field(default_factory=ResumeConfig)
 
 
 BACKENDS = ("serial", "pool")
@@ -203,6 +228,20 @@ def validate(cfg: Config) -> Game:
         be.workers,
         "an integer >= 1, or null for one per core",
     )
+
+    ck, ev = cfg.checkpoint, cfg.evaluate
+    need(ck.every >= 1, "checkpoint.every", ck.every, "an integer >= 1 (generations)")
+    need(ck.keep >= 1, "checkpoint.keep", ck.keep, "an integer >= 1")
+    need(ev.episodes >= 1, "evaluate.episodes", ev.episodes, "an integer >= 1")
+    need(ev.noop_max >= 0, "evaluate.noop_max", ev.noop_max, "an integer >= 0")
+    need(ev.max_frames >= 1, "evaluate.max_frames", ev.max_frames, "an integer >= 1")
+    need(
+        ev.workers is None or ev.workers >= 1,
+        "evaluate.workers",
+        ev.workers,
+        "an integer >= 1, or null for one per core",
+    )
+    need(ev.video_max_steps >= 1, "evaluate.video_max_steps", ev.video_max_steps, "an integer >= 1")
 
     from es_atari.policy import AtariPolicy  # the table must hold a whole perturbation
 

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from es_atari import strategy
+from es_atari import checkpoint, strategy
 from es_atari.atari import AtariEnv, Preprocessing
 from es_atari.noise import NoiseTable
 from es_atari.policy import AtariPolicy
@@ -34,6 +34,7 @@ class ReplicaSpec:
     config: dict[str, Any]  # the resolved run config (plain containers, picklable)
     ale_id: str
     run_dir: str
+    resume_from: str | None = None  # a checkpoint npz: start from its state, not from the seed
 
 
 @dataclass(frozen=True)
@@ -87,13 +88,19 @@ class Replica:
         cfg = self.config = spec.config
         self.env = make_env(cfg, spec.ale_id)
         self.policy = make_policy(cfg, self.env.n_actions)
-        self.policy.set_reference_batch(
-            load_reference_batch(Path(spec.run_dir) / REFERENCE_BATCH_FILE)
-        )
+        self.reference_batch = load_reference_batch(Path(spec.run_dir) / REFERENCE_BATCH_FILE)
+        self.policy.set_reference_batch(self.reference_batch)
         noise = cfg["es"]["noise"]
         self.noise = NoiseTable.open(noise["cache_dir"], noise["size"], noise["seed"])
         self.params = es_params(cfg)
-        self.state = strategy.init_state(self.policy.init_theta(cfg["seed"]))
+        if spec.resume_from is None:
+            self.state = strategy.init_state(self.policy.init_theta(cfg["seed"]))
+        else:
+            self.state, batch = checkpoint.load_replica_state(Path(spec.resume_from))
+            if self.state.theta.shape != (self.policy.num_params,) or not np.array_equal(
+                batch, self.reference_batch
+            ):
+                raise RuntimeError(f"checkpoint {spec.resume_from} does not belong to this run")
         self._ask()
 
     def _ask(self) -> None:
@@ -132,6 +139,10 @@ class Replica:
         self.state, info = strategy.tell(self.state, self.params, self.noise, self.indices, returns)
         self._ask()
         return info
+
+    def save_checkpoint(self, path: str) -> str:
+        """Write this replica's ES state; return the file's sha256."""
+        return checkpoint.save_replica_state(Path(path), self.state, self.reference_batch)
 
     def save_theta(self, path: str) -> None:
         from es_atari.runlog import save_array

@@ -84,6 +84,10 @@ def _atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
+def write_bytes(path: Path, data: bytes) -> None:
+    _atomic_write(path, data)
+
+
 def write_text(path: Path, text: str) -> None:
     _atomic_write(path, text.encode())
 
@@ -131,6 +135,21 @@ class ProgressLog:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.rows: list[dict[str, Any]] = []
+
+    def load(self, keep_below: int) -> None:
+        """Continue an existing file, keeping the rows of generations < keep_below."""
+        if not self.path.exists():
+            return
+        import pandas as pd
+
+        df = pd.read_csv(self.path, dtype={"theta_sha256": str})
+        df = df[df["generation"] < keep_below]
+        self.rows = [
+            {k: (None if pd.isna(v) else v) for k, v in row.items()}
+            for row in df.to_dict("records")
+        ]
+        if [r["generation"] for r in self.rows] != list(range(keep_below)):
+            raise RunDirError(f"{self.path} lacks rows before generation {keep_below}")
 
     def append(self, row: dict[str, Any]) -> None:
         missing = set(PROGRESS_COLUMNS) - set(row)

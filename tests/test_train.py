@@ -127,6 +127,6 @@ def test_existing_run_directory_is_never_overwritten(tmp_path):
     (d / ".hydra").mkdir()
     (d / ".hydra" / "config.yaml").write_text("precious: true\n")
     out = cli("budget=smoke", f"hydra.run.dir={d}")
-    assert out.returncode == 2 and "already holds a run" in out.stderr
+    assert out.returncode == 2 and "nothing was changed" in out.stderr
     assert (d / runlog.PROGRESS_FILE).read_text() == "generation\n0\n"
     assert (d / ".hydra" / "config.yaml").read_text() == "precious: true\n"

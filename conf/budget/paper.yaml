@@ -7,3 +7,5 @@ budget:
 es:
   population: 5000
   eval_episodes: 50        # reference code evaluates theta on ~1% of episodes (eval_prob 0.01)
+checkpoint:
+  every: 2                 # a generation at this population takes minutes to hours

@@ -13,5 +13,10 @@ es:
     minimum: 50
   noise:
     size: 4000000          # 16 MB: a table that holds one perturbation is enough to test with
+checkpoint:
+  every: 1
+evaluate:                  # shortened: not the Table 2 protocol (eval.json records it)
+  episodes: 2
+  max_frames: 2000
 policy:
   reference_keep_prob: 0.1 # collect the 128 frames from ~5k random-play frames, not ~50k

@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 import pickle
+import signal
 import traceback
 from collections import deque
 from multiprocessing import get_context
@@ -43,6 +44,10 @@ def _send(conn: Connection, msg: object) -> int:
 
 
 def _worker_main(conn: Connection, spec: ReplicaSpec) -> None:
+    # Ctrl-C and SIGTERM reach the whole process group; only the driver acts on them (it stops
+    # at a clean point). A worker whose driver is gone sees its pipe close and exits.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
         replica = Replica(spec)
         _send(conn, ("ready", replica.theta_sha256))
@@ -56,6 +61,8 @@ def _worker_main(conn: Connection, spec: ReplicaSpec) -> None:
             elif kind == "save":
                 replica.save_theta(msg[1])
                 _send(conn, ("saved",))
+            elif kind == "checkpoint":
+                _send(conn, ("checkpointed", replica.save_checkpoint(msg[1])))
             elif kind == "stop":
                 return
     except (EOFError, KeyboardInterrupt):
@@ -132,6 +139,10 @@ class PoolBackend:
         for worker in self._workers:
             worker.send(("tell", generation, returns))
         return [worker.recv()[1] for worker in self._workers]
+
+    def save_checkpoint(self, path: str) -> str:
+        self._workers[0].send(("checkpoint", path))
+        return self._workers[0].recv()[1]
 
     def save_theta(self, path: str) -> None:
         self._workers[0].send(("save", path))

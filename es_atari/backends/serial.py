@@ -20,6 +20,9 @@ class SerialBackend:
     def tell(self, generation: int, returns: np.ndarray) -> list[TellInfo]:
         return [self.replica.tell(generation, returns)]
 
+    def save_checkpoint(self, path: str) -> str:
+        return self.replica.save_checkpoint(path)
+
     def save_theta(self, path: str) -> None:
         self.replica.save_theta(path)
 

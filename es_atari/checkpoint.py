@@ -1,0 +1,189 @@
+"""Checkpoints: the whole training state, written atomically, checked on load.
+
+A checkpoint of generation g (the state after g generations) is two files in
+<run_dir>/checkpoints/:
+
+    ckpt-<g>.npz    written by replica 0 (parameters never cross a process): theta, Adam's m and v
+                    and step count, the ES generation, and the VBN reference batch
+    ckpt-<g>.json   written by the driver afterwards: the npz's sha256, the driver's counters
+                    (frames, steps, episodes, evaluation frames, wall time), the episode cap, the
+                    config and its hash, the package versions
+
+A checkpoint counts only when both files exist and the npz matches its recorded sha256, so a
+checkpoint cut short by a crash, a full disk or a bad sector is detected and skipped in favour of
+the one before. Random state needs no saving: every random draw of a run comes from
+numpy.random.SeedSequence([seed, stream, generation]), so the generation number is the state.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import logging
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from es_atari import runlog
+from es_atari.strategy import AdamState, ESState
+
+log = logging.getLogger("es_atari")
+
+CHECKPOINT_DIR = "checkpoints"
+FORMAT = 1
+
+# Config keys that do not change a run's results: a resume may change them freely.
+RESULT_NEUTRAL = ("backend", "budget", "checkpoint", "evaluate", "resume", "es.noise.cache_dir")
+
+
+@dataclass
+class DriverState:
+    generation: int = 0  # generations completed; the next one to run
+    frames: int = 0
+    steps: int = 0
+    episodes: int = 0
+    eval_frames: int = 0
+    wall_s: float = 0.0
+    episode_cap: int = 0
+
+
+def _paths(run_dir: Path, generation: int) -> tuple[Path, Path]:
+    base = Path(run_dir) / CHECKPOINT_DIR / f"ckpt-{generation:06d}"
+    return base.with_suffix(".npz"), base.with_suffix(".json")
+
+
+def save_replica_state(path: Path, state: ESState, reference_batch: np.ndarray) -> str:
+    """Write the replica's part (in the replica's process); return the file's sha256."""
+    buf = io.BytesIO()
+    np.savez(
+        buf,
+        theta=state.theta,
+        adam_m=state.adam.m,
+        adam_v=state.adam.v,
+        adam_t=np.int64(state.adam.t),
+        generation=np.int64(state.generation),
+        reference_batch=reference_batch,
+    )
+    data = buf.getvalue()
+    runlog.write_bytes(Path(path), data)
+    return hashlib.sha256(data).hexdigest()
+
+
+def load_replica_state(path: Path) -> tuple[ESState, np.ndarray]:
+    with np.load(path, allow_pickle=False) as f:
+        state = ESState(
+            theta=f["theta"].copy(),
+            adam=AdamState(f["adam_m"].copy(), f["adam_v"].copy(), int(f["adam_t"])),
+            generation=int(f["generation"]),
+        )
+        return state, f["reference_batch"].copy()
+
+
+def npz_path(run_dir: Path, generation: int) -> Path:
+    return _paths(run_dir, generation)[0]
+
+
+def write_manifest(
+    run_dir: Path,
+    driver: DriverState,
+    npz_sha256: str,
+    config: dict[str, Any],
+    versions: dict[str, str],
+    keep: int,
+) -> Path:
+    npz, manifest = _paths(run_dir, driver.generation)
+    runlog.write_json(
+        manifest,
+        {
+            "format": FORMAT,
+            "generation": driver.generation,
+            "npz": npz.name,
+            "npz_sha256": npz_sha256,
+            "driver": asdict(driver),
+            "config_sha256": config_hash(config),
+            "config": config,
+            "rng": "numpy SeedSequence([seed, stream, generation]): no state beyond generation",
+            "versions": versions,
+        },
+    )
+    prune(run_dir, keep)
+    return manifest
+
+
+def checkpoints(run_dir: Path) -> list[int]:
+    folder = Path(run_dir) / CHECKPOINT_DIR
+    gens = []
+    for p in folder.glob("ckpt-*.json"):
+        try:
+            gens.append(int(p.stem.split("-")[1]))
+        except (IndexError, ValueError):
+            continue
+    return sorted(gens)
+
+
+def prune(run_dir: Path, keep: int) -> None:
+    for generation in checkpoints(run_dir)[:-keep]:
+        for p in _paths(run_dir, generation):
+            p.unlink(missing_ok=True)
+
+
+def latest_valid(run_dir: Path) -> dict[str, Any] | None:
+    """The newest checkpoint whose files are complete and match their checksum."""
+    for generation in reversed(checkpoints(run_dir)):
+        npz, manifest_path = _paths(run_dir, generation)
+        try:
+            manifest = json.loads(manifest_path.read_text())
+            digest = hashlib.sha256(npz.read_bytes()).hexdigest()
+        except (OSError, ValueError) as e:
+            log.warning("checkpoint %d unreadable (%s); trying the one before", generation, e)
+            continue
+        if digest != manifest.get("npz_sha256"):
+            log.warning(
+                "checkpoint %d is damaged (sha256 %s..., expected %s...); trying the one before",
+                generation,
+                digest[:12],
+                str(manifest.get("npz_sha256"))[:12],
+            )
+            continue
+        manifest["npz_path"] = str(npz)
+        return manifest
+    return None
+
+
+def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(tree, dict):
+        out: dict[str, Any] = {}
+        for key, value in tree.items():
+            out.update(_flatten(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: tree}
+
+
+def _neutral(key: str) -> bool:
+    return any(key == n or key.startswith(n + ".") for n in RESULT_NEUTRAL)
+
+
+def result_config(config: dict[str, Any]) -> dict[str, Any]:
+    """The flattened config keys that determine a run's results."""
+    return {k: v for k, v in _flatten(config).items() if not _neutral(k)}
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    canonical = json.dumps(result_config(config), sort_keys=True, default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def config_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """'key: old -> new' for every result-changing key that differs."""
+    a, b = result_config(old), result_config(new)
+    missing = object()
+    return [
+        f"{key}: {a.get(key, missing)!r} -> {b.get(key, missing)!r}".replace(
+            repr(missing), "(absent)"
+        )
+        for key in sorted(set(a) | set(b))
+        if a.get(key, missing) != b.get(key, missing)
+    ]

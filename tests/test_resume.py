@@ -1,0 +1,245 @@
+"""Checkpoints, resume, signals, damage and the Table 2 evaluation (issue 4)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from es_atari import checkpoint, runlog
+
+from .conftest import ROOT, make_config
+
+BASE = (
+    "budget=smoke",
+    "game=Pong",
+    "seed=0",
+    "backend=pool",
+    "backend.workers=1",
+    "evaluate.at_end=false",
+    "checkpoint.every=1",
+)
+
+
+def command(run_dir: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "es_atari", *BASE, *extra, f"hydra.run.dir={run_dir}"]
+
+
+def run_cli(run_dir: Path, *extra: str, timeout: float = 180) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        command(run_dir, *extra), capture_output=True, text=True, cwd=ROOT, timeout=timeout
+    )
+
+
+def shas(run_dir: Path) -> list[str]:
+    df = pd.read_csv(run_dir / runlog.PROGRESS_FILE)
+    assert df["generation"].tolist() == list(range(len(df)))  # no duplicate or missing rows
+    return df["theta_sha256"].tolist()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """An uninterrupted run of 6 generations."""
+    d = tmp_path_factory.mktemp("reference") / "run"
+    out = run_cli(d, "budget.generations=6")
+    assert out.returncode == 0, out.stderr
+    return d
+
+
+def rows(run_dir: Path) -> int:
+    try:
+        return len(pd.read_csv(run_dir / runlog.PROGRESS_FILE))
+    except (FileNotFoundError, pd.errors.EmptyDataError):
+        return 0
+
+
+@pytest.mark.slow
+def test_sigkill_at_random_points_then_resume_is_bit_identical(tmp_path, reference):
+    d = tmp_path / "run"
+    rng = np.random.default_rng(7)
+    kills = 0
+    for _ in range(12):
+        proc = subprocess.Popen(
+            command(d, "budget.generations=6"),
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        before = rows(d)
+        deadline = time.time() + 120
+        while proc.poll() is None and rows(d) <= before and time.time() < deadline:
+            time.sleep(0.05)  # wait for one more generation, then kill somewhere in the next
+        time.sleep(float(rng.uniform(0.0, 1.2)))
+        if proc.poll() is None:
+            proc.kill()  # SIGKILL: no handler runs, files may be mid-write
+            proc.wait()
+            kills += 1
+        if runlog.read_json(d / runlog.STATUS_FILE).get("state") == "finished":
+            break
+    else:
+        pytest.fail("the run never finished")
+    assert kills >= 2
+    assert shas(d) == shas(reference)
+    np.testing.assert_array_equal(
+        np.load(d / runlog.FINAL_THETA_FILE), np.load(reference / runlog.FINAL_THETA_FILE)
+    )
+
+
+@pytest.mark.slow
+def test_sigint_stops_at_a_clean_point_and_resume_matches(tmp_path, reference):
+    d = tmp_path / "run"
+    proc = subprocess.Popen(
+        command(d, "budget.generations=6"),
+        cwd=ROOT,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    while rows(d) < 1 and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert "Continue with: python -m es_atari" in err and f"hydra.run.dir={d}" in err
+    assert "Traceback" not in err
+    status = runlog.read_json(d / runlog.STATUS_FILE)
+    assert status["state"] == "interrupted"
+    assert checkpoint.checkpoints(d)[-1] == rows(d)  # a checkpoint of the last generation
+    assert rows(d) < 6
+    out = run_cli(d, "budget.generations=6")
+    assert out.returncode == 0, out.stderr
+    assert shas(d) == shas(reference)
+
+
+@pytest.mark.slow
+def test_damaged_checkpoint_is_skipped_for_the_previous_one(tmp_path, reference):
+    d = tmp_path / "run"
+    assert run_cli(d, "budget.generations=4").returncode == 0
+    newest = checkpoint.npz_path(d, checkpoint.checkpoints(d)[-1])
+    data = newest.read_bytes()
+    newest.write_bytes(data[: len(data) // 2])  # truncated, as by a crash or a full disk
+    out = run_cli(d, "budget.generations=6")  # a larger budget extends the finished run
+    assert out.returncode == 0, out.stderr
+    assert "checkpoint 4 is damaged" in out.stdout + out.stderr
+    assert "from generation 3" in out.stdout + out.stderr
+    assert shas(d) == shas(reference)
+
+
+def test_resume_refuses_a_changed_config_and_names_the_keys(tmp_path, reference):
+    d = tmp_path / "run"
+    assert run_cli(d, "budget.generations=2").returncode == 0
+    before = (d / runlog.PROGRESS_FILE).read_text()
+    out = run_cli(d, "budget.generations=3", "es.sigma=0.01", "es.l2=0.001")
+    assert out.returncode == 2
+    assert "es.sigma: 0.02 -> 0.01" in out.stderr and "es.l2: 0.005 -> 0.001" in out.stderr
+    assert (d / runlog.PROGRESS_FILE).read_text() == before
+    # keys that cannot change results (the worker count) are allowed
+    out = run_cli(d, "budget.generations=3", "backend.workers=2")
+    assert out.returncode == 0, out.stderr
+    assert shas(d) == shas(reference)[:3]
+    # a finished run is not retrained
+    out = run_cli(d, "budget.generations=3")
+    assert out.returncode == 0 and "not retrained" in out.stdout + out.stderr
+    assert shas(d) == shas(reference)[:3]
+
+
+def test_unwritable_run_directory_is_reported_before_training(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    out = run_cli(blocker / "run")
+    assert out.returncode == 2 and "is not writable" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_full_disk_is_reported_before_training(tmp_path, monkeypatch):
+    from es_atari import train as train_module
+    from es_atari.train import train
+
+    monkeypatch.setattr(
+        train_module.shutil, "disk_usage", lambda _: type("Usage", (), {"free": 1 << 20})()
+    )
+    with pytest.raises(runlog.RunDirError, match="MB free; its checkpoints need"):
+        train(make_config(*BASE), tmp_path / "run")
+    assert not (tmp_path / "run" / runlog.PROGRESS_FILE).exists()
+
+
+@pytest.mark.slow
+def test_evaluation_protocol(tmp_path):
+    """No-ops within 1..30, the frame cap respected, raw scores: replayed episode by episode."""
+    from es_atari.evaluate import evaluate_run
+    from es_atari.replica import make_env, make_policy
+    from es_atari.rollout import run_episode
+
+    d = tmp_path / "run"
+    out = run_cli(d, "game=SpaceInvaders", "budget.generations=1")
+    assert out.returncode == 0, out.stderr
+    report = evaluate_run(
+        d,
+        [
+            "evaluate.episodes=4",
+            "evaluate.max_frames=3000",
+            "evaluate.workers=2",
+            "evaluate.video=true",
+            "evaluate.video_max_steps=20",
+        ],
+    )
+    saved = runlog.read_json(d / "eval.json")
+    assert saved["scores"] == report["scores"] and len(saved["scores"]) == 4
+    assert all(1 <= n <= 30 for n in saved["noops"])
+    assert all(f <= 3000 for f in saved["episode_frames"])
+    assert saved["frames"] == sum(saved["episode_frames"])
+    assert saved["mean"] == pytest.approx(np.mean(saved["scores"]))
+    assert saved["std"] == pytest.approx(np.std(saved["scores"], ddof=1))
+    assert max(saved["scores"]) > 1  # Space Invaders scores 5..30 per alien: not clipped
+    assert saved["protocol"]["max_frames"] == 3000 and not saved["protocol"]["table2"]
+    # the same episodes replayed here, by hand
+    cfg = make_config(*BASE, "game=SpaceInvaders", "env.max_episode_frames=3000")
+    from omegaconf import OmegaConf
+
+    config = OmegaConf.to_container(cfg, resolve=True)
+    env = make_env(config, "ALE/SpaceInvaders-v5")
+    policy = make_policy(config, env.n_actions)
+    policy.set_reference_batch(runlog.load_reference_batch(d / runlog.REFERENCE_BATCH_FILE))
+    theta = np.load(d / runlog.FINAL_THETA_FILE)
+    for score, noops, frames in zip(
+        saved["scores"], saved["noops"], saved["episode_frames"], strict=True
+    ):
+        episode = run_episode(env, policy.freeze(theta), noops, step_cap=10**9)
+        assert (episode.episode_return, episode.frames) == (score, frames)
+    from PIL import Image
+
+    with Image.open(d / "eval_episode0.gif") as gif:
+        # Pillow merges identical consecutive images into one longer one: count play time
+        durations = []
+        for i in range(gif.n_frames):
+            gif.seek(i)
+            durations.append(gif.info["duration"])
+        assert 2 <= gif.n_frames <= 20 and sum(durations) == pytest.approx(20 * 67, abs=67)
+
+
+def test_evaluate_cli_refuses_unknown_keys_and_unfinished_runs(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "es_atari.evaluate", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert out.returncode == 2 and "not a run directory" in out.stderr
+    (tmp_path / ".hydra").mkdir()
+    (tmp_path / ".hydra" / "config.yaml").write_text("game: Pong\n")
+    out = subprocess.run(
+        [sys.executable, "-m", "es_atari.evaluate", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert out.returncode == 2 and "has not finished training" in out.stderr
+    assert "Traceback" not in out.stderr
+    os.remove(tmp_path / ".hydra" / "config.yaml")
