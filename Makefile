@@ -13,7 +13,7 @@ SEED    ?= 0
 BACKEND ?= pool
 ARGS    ?=
 
-.PHONY: install test lint format reproduce bench clean-venv
+.PHONY: install test lint format reproduce report bench clean-venv
 
 install: $(STAMP)
 
@@ -39,6 +39,12 @@ format: install
 reproduce: install
 	$(PY) -m es_atari game='"$(GAME)"' budget=$(BUDGET) seed=$(SEED) backend=$(BACKEND) \
 	  'hydra.run.dir="runs/$(BUDGET)/$${slug:$${game}}/seed=$(SEED)"' $(ARGS)
+
+# The Table 2 comparison and learning curves from every run under runs/ (or RUNS=...).
+RUNS   ?= runs
+REPORT ?= report
+report: install
+	$(PY) -m analysis $(RUNS) --out $(REPORT)
 
 # Throughput: emulator ceiling, policy cost, training with 1 and all workers, update cost,
 # memory. Prints a table and writes runs/bench/<Game>.json. About 5 minutes on 2 cores.

@@ -1,0 +1,8 @@
+"""The analysis stage: run directories in, Table 2 and learning curves out.
+
+It reads run directories only (.hydra/config.yaml, status.json, progress.csv, eval.json, and
+run.json where present; schema in docs/run-logs.md), never the training code's internals, so a
+report can be rebuilt at any time from what runs left on disk:
+
+    python -m analysis runs/ --out report/
+"""

@@ -1,0 +1,64 @@
+"""The paper's Table 2 and the Random / Human scores, copied with provenance into reference/."""
+
+from __future__ import annotations
+
+import re
+from functools import cache
+from importlib.resources import files
+
+import pandas as pd
+
+# column -> (label, evaluation protocol). Protocols per reference/README.md: the DQN and A3C FF
+# columns are human-starts scores (they match the A3C paper's Table S3); ES and A2C FF use up to 30
+# random no-ops; HyperNEAT's protocol (Hausknecht et al. 2014) is neither, so it is normalised
+# with the no-op pair and flagged.
+PAPER_COLUMNS = {
+    "dqn": ("DQN", "human_starts"),
+    "a3c_ff_1day": ("A3C FF, 1 day", "human_starts"),
+    "hyperneat": ("HyperNEAT", "noop"),
+    "es_ff_1hour": ("ES FF, 1 hour", "noop"),
+    "a2c_ff": ("A2C FF", "noop"),
+}
+OURS = "ours"
+
+
+def _csv(name: str) -> pd.DataFrame:
+    with files("analysis").joinpath(f"reference/{name}").open() as f:
+        return pd.read_csv(f)
+
+
+@cache
+def table2() -> pd.DataFrame:
+    """One row per game (50, the paper's order): game, the five columns, sign_note."""
+    return _csv("table2_paper.csv")
+
+
+@cache
+def random_human(protocol: str) -> pd.DataFrame:
+    name = {"noop": "random_human_noop.csv", "human_starts": "random_human_human_starts.csv"}
+    return _csv(name[protocol]).set_index("game")
+
+
+@cache
+def games() -> pd.DataFrame:
+    return _csv("games.csv")
+
+
+def key(name: str) -> str:
+    return re.sub(r"[^a-z0-9]", "", str(name).lower())
+
+
+def paper_name(name: str) -> str | None:
+    """The Table 2 name of a game given by paper name or ALE id (as run configs hold it)."""
+    k = key(name)
+    for row in games().itertuples():
+        stem = row.ale_id.removeprefix("ALE/").removesuffix("-v5")
+        if k in {key(row.game), key(row.ale_id), key(stem), key(row.v4_id), key(row.rom)}:
+            return str(row.game)
+    return None
+
+
+def normalise(score: float, game: str, protocol: str) -> float:
+    """Human-normalised score: (score - random) / (human - random) under `protocol`'s pair."""
+    pair = random_human(protocol).loc[game]
+    return (score - pair["random"]) / (pair["human"] - pair["random"])

@@ -1,0 +1,4 @@
+- game="Breakout"
+- budget=smoke
+- seed=0
+- backend=pool

@@ -1,0 +1,4 @@
+- game="Pong"
+- budget=smoke
+- seed=0
+- backend=pool

@@ -1,0 +1,4 @@
+- game="Space Invaders"
+- budget=smoke
+- seed=0
+- backend=pool

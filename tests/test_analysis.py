@@ -1,0 +1,197 @@
+"""The analysis stage on run directories written by the real run-log writer (issue 5)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from omegaconf import OmegaConf
+
+from analysis import reference, tables
+from analysis.runs import load_runs
+from es_atari import runlog
+
+from .conftest import ROOT, make_config
+
+
+def fake_run(
+    root: Path,
+    game: str,
+    seed: int,
+    budget: str,
+    state: str,
+    evals: list[float],
+    eval_json: float | None,
+    table2: bool = True,
+) -> Path:
+    """A run directory written with es_atari.runlog, as training writes it."""
+    d = root / budget / game.replace(" ", "") / f"seed={seed}"
+    cfg = make_config(f"game={game}", f"seed={seed}", f"budget={budget}")
+    runlog.write_text(d / ".hydra" / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    progress = runlog.ProgressLog(d / runlog.PROGRESS_FILE)
+    for g, e in enumerate(evals):
+        row = dict.fromkeys(runlog.PROGRESS_COLUMNS, 0)
+        row.update(
+            generation=g,
+            frames=(g + 1) * 1_000_000,
+            wall_s=(g + 1) * 60.0,
+            eval_return_mean=e,
+            pop_return_mean=e - 1.0,
+            theta_sha256="0" * 64,
+        )
+        progress.append(row)
+    runlog.write_json(
+        d / runlog.STATUS_FILE,
+        {
+            "state": state,
+            "generation": len(evals) - 1,
+            "frames": len(evals) * 1_000_000,
+            "updated": time.time(),
+        },
+    )
+    runlog.write_json(d / runlog.RUN_FILE, {"versions": {"numpy": np.__version__}})
+    if eval_json is not None:
+        runlog.write_json(
+            d / "eval.json",
+            {
+                "mean": eval_json,
+                "std": 1.0,
+                "scores": [eval_json] * 10,
+                "protocol": {
+                    "table2": table2,
+                    "episodes": 10,
+                    "noop_max": 30,
+                    "max_frames": 108000,
+                },
+            },
+        )
+    return d
+
+
+@pytest.fixture(scope="module")
+def run_root(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("runs")
+    fake_run(root, "Pong", 0, "local", "finished", [-20, -15, -8], 5.0)
+    fake_run(root, "Pong", 1, "local", "finished", [-20, -12, -2], 7.0)
+    fake_run(root, "Pong", 0, "smoke", "finished", [-21], -21.0, table2=False)  # smaller budget
+    fake_run(root, "Breakout", 0, "local", "running", [1.0, 2.0, 3.0], None)
+    fake_run(root, "Q*Bert", 0, "local", "failed", [100.0], None)
+    return root
+
+
+@pytest.fixture(scope="module")
+def report(run_root, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("report")
+    done = subprocess.run(
+        [sys.executable, "-m", "analysis", str(run_root), "--out", str(out), "--reps", "500"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_discovers_runs_from_their_configs(run_root):
+    runs = load_runs([run_root])
+    found = sorted((r.game, r.seed, r.budget, r.state) for r in runs)
+    assert found == [
+        ("Breakout", 0, "local", "running"),
+        ("Pong", 0, "local", "finished"),
+        ("Pong", 0, "smoke", "finished"),
+        ("Pong", 1, "local", "finished"),
+        ("Q*Bert", 0, "local", "failed"),
+    ]
+
+
+def test_table2_values(report):
+    table = pd.read_csv(report / "table2.csv").set_index("game")
+    assert len(table) == 50
+    pong = table.loc["Pong"]
+    assert pong["ours"] == 6.0 and pong["ours_seeds"] == 2  # the local runs; smoke ignored
+    assert pong["ours_std"] == pytest.approx(np.std([5.0, 7.0], ddof=1))
+    assert pong["ours_from_eval"]
+    breakout = table.loc["Breakout"]
+    assert breakout["ours"] == 3.0 and not breakout["ours_from_eval"]  # last logged eval
+    assert table.loc["Q*Bert", "ours"] == 100.0
+    assert pd.isna(table.loc["Amidar", "ours"])  # not run: blank
+    assert table.loc["Pong", "es_ff_1hour"] == 21.0 and table.loc["Enduro", "a3c_ff_1day"] < 0
+    assert table.loc["Pong", "best_paper"] == "es_ff_1hour"
+    assert table.loc["Enduro", "best_paper"] == "dqn"  # signed: A3C's -82.2 is not the best
+    md = (report / "table2.md").read_text()
+    assert "| 6.0 ± 1.4 |" in md and "3.0*" in md and "Enduro †" in md and "**21.0**" in md
+    tex = (report / "table2.tex").read_text()
+    assert tex.startswith("\\begin{tabular}") and "6.0 $\\pm$ 1.4" in tex
+
+
+def test_paper_es_against_a3c_is_22_better_28_worse(report):
+    table = tables.table2([])
+    row = tables.win_loss(table, "es_ff_1hour").set_index("versus").loc["A3C FF, 1 day"]
+    assert (row["better"], row["worse"], row["games"]) == (22, 28, 50)
+    assert "| A3C FF, 1 day | 50 | 22 | 28 | 0 |" in (report / "README.md").read_text()
+
+
+def test_human_normalised_arithmetic(report):
+    norm = pd.read_csv(report / "human_normalised.csv").set_index("game")
+    noop = pd.read_csv(ROOT / "analysis/reference/random_human_noop.csv").set_index("game")
+    starts = pd.read_csv(ROOT / "analysis/reference/random_human_human_starts.csv").set_index(
+        "game"
+    )
+    r, h = noop.loc["Pong", "random"], noop.loc["Pong", "human"]
+    assert norm.loc["Pong", "ours"] == pytest.approx((6.0 - r) / (h - r))
+    assert norm.loc["Pong", "es_ff_1hour"] == pytest.approx((21.0 - r) / (h - r))
+    rs, hs = starts.loc["Pong", "random"], starts.loc["Pong", "human"]
+    assert norm.loc["Pong", "dqn"] == pytest.approx((16.2 - rs) / (hs - rs))  # human starts
+    assert reference.normalise(h, "Pong", "noop") == pytest.approx(1.0)
+
+
+def test_aggregates_with_bootstrap_intervals(run_root):
+    agg = tables.aggregate_with_ci(load_runs([run_root]), reps=500)
+    assert agg["runs_per_game"] == 1 and set(agg["games"]) == {"Breakout", "Pong", "Q*Bert"}
+    for name in ("median", "mean", "iqm"):
+        low, high = agg[name]["ci95"]
+        assert low <= agg[name]["value"] <= high
+    scores = sorted(
+        [
+            reference.normalise(5.0, "Pong", "noop"),
+            reference.normalise(3.0, "Breakout", "noop"),
+            reference.normalise(100.0, "Q*Bert", "noop"),
+        ]
+    )
+    assert agg["median"]["value"] == pytest.approx(scores[1])
+    assert agg["mean"]["value"] == pytest.approx(np.mean(scores))
+
+
+def test_figures_and_report_page(report):
+    figures = report / "figures"
+    for stem in ("curves_pong", "curves_breakout", "grid_frames", "grid_hours"):
+        png, svg = figures / f"{stem}.png", figures / f"{stem}.svg"
+        assert png.stat().st_size > 10_000
+        assert "<svg" in svg.read_text()[:500]
+    assert "Pong (local budget)" in (figures / "curves_pong.svg").read_text()
+    page = (report / "README.md").read_text()
+    for needle in (
+        "## Table 2, reproduced",
+        "figures/grid_frames.png",
+        "running",
+        "failed",
+        "python -m analysis",
+        "## Protocol, budgets and versions",
+    ):
+        assert needle in page
+
+
+def test_bad_paths_are_refused_in_one_line(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "analysis", str(tmp_path / "nope"), "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert done.returncode == 2 and "no such path" in done.stderr
+    assert "Traceback" not in done.stderr
