@@ -12,6 +12,9 @@ BUDGET  ?= local
 SEED    ?= 0
 BACKEND ?= pool
 ARGS    ?=
+# Evaluated when used (after `install`): the directory-safe game name, e.g. Q*Bert -> Qbert.
+GAME_SLUG = $(shell GAME="$(GAME)" $(PY) -c 'import os; from es_atari.games import resolve_game as r; print(r(os.environ["GAME"]).slug)' 2>/dev/null || echo unknown-game)
+RUN_DIR ?= runs/$(BUDGET)/$(GAME_SLUG)/seed=$(SEED)
 
 .PHONY: install test lint format reproduce report bench clean-venv
 
@@ -34,11 +37,13 @@ format: install
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
-# One game end to end. The run lands in runs/<budget>/<Game>/seed=<n>; a second call with the
-# same GAME, BUDGET and SEED is refused rather than overwrite it.
+# One game end to end: train (the Table 2 evaluation runs at the end), then the report of that
+# run in <run dir>/report/. The run lands in runs/<budget>/<Game>/seed=<n>; running the same
+# command again resumes it if it was stopped, and does not retrain it if it finished.
 reproduce: install
-	$(PY) -m es_atari game='"$(GAME)"' budget=$(BUDGET) seed=$(SEED) backend=$(BACKEND) \
-	  'hydra.run.dir="runs/$(BUDGET)/$${slug:$${game}}/seed=$(SEED)"' $(ARGS)
+	$(PY) -m es_atari "game=\"$(GAME)\"" budget=$(BUDGET) seed=$(SEED) backend=$(BACKEND) \
+	  'hydra.run.dir="$(RUN_DIR)"' $(ARGS)
+	$(PY) -m analysis "$(RUN_DIR)" --out "$(RUN_DIR)/report"
 
 # The Table 2 comparison and learning curves from every run under runs/ (or RUNS=...).
 RUNS   ?= runs
