@@ -17,6 +17,7 @@ emulator state) and with one BLAS/OpenMP thread each.
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
 import pickle
 import signal
@@ -107,6 +108,15 @@ class PoolBackend:
             raise ValueError(f"workers={workers}; valid: an integer >= 1")
         for name in THREAD_ENV:
             os.environ[name] = "1"  # inherited by the spawned workers before numpy loads
+        # A spawned child re-applies its parent's global start method; inside a joblib (loky)
+        # sweep job that is "loky", which a plain child cannot set. Make it plain spawn.
+        if multiprocessing.get_start_method(allow_none=True) not in (
+            None,
+            "spawn",
+            "fork",
+            "forkserver",
+        ):
+            multiprocessing.set_start_method("spawn", force=True)
         ctx = get_context("spawn")
         self._workers = [_Worker(i, ctx, spec) for i in range(workers)]
         self.workers = workers
