@@ -65,6 +65,8 @@ def _scatter_conv1(ys, xs, ds, count, position, pad, stride, w1s, z1):
                     z1[oy, ox, f] += d * w1s[position, ky, kx, f]
 
 
+# _scatter_conv1 and _update_h1 share their window arithmetic on purpose: a common numba helper
+# (even inline="always") made a step twice as slow here.
 @njit(cache=True, nogil=True, boundscheck=False)
 def _update_h1(z1, b1, h1, pad2, stride2, w2s, z2):
     """h1 = relu(z1 + b1) where it changed, scattering each change into z2."""
@@ -170,27 +172,29 @@ def refresh(
     xs,
     ds,
     counts,
-    padded,
-    cols1,
-    w1m,
     pad1,
     stride1,
+    w1s,
     z1,
     b1,
     h1,
     pad2,
     stride2,
-    cols2,
-    w2m,
+    w2s,
     z2,
     b2,
     h2,
     w3t,
     z3,
+    b3,
     wo,
     bo,
-    b3,
     logits,
+    padded,
+    cols1,
+    w1m,
+    cols2,
+    w2m,
     out1,
     out2,
 ):

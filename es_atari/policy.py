@@ -314,7 +314,6 @@ class FrozenPolicy:
         )
         self._b1, self._b2, self._b3 = b1.numpy(), b2.numpy(), b3.numpy()
         self._wo, self._bo = contiguous(wo.numpy()), bo.numpy()
-        self._geometry = (p1, strides[0], p2, strides[1])
         self._refresh_every = refresh_every
         pixels = size * size
         self._prev = np.zeros((size, size), np.uint8)
@@ -335,79 +334,57 @@ class FrozenPolicy:
         self._logits = np.empty(wo.shape[0], np.float32)
         self._last = np.zeros(obs_shape, np.uint8)
         self._slot = 0
+        # the kernels' arguments after (observation, slot): state and weights, then the scratch
+        # arrays only the dense refresh uses (es_atari/kernels.py, step and refresh)
+        self._state = (
+            self._prev,
+            self._ys,
+            self._xs,
+            self._ds,
+            self._counts,
+            p1,
+            strides[0],
+            self._w1s,
+            self._z1,
+            self._b1,
+            self._h1,
+            p2,
+            strides[1],
+            self._w2s,
+            self._z2,
+            self._b2,
+            self._h2,
+            self._w3t,
+            self._z3,
+            self._b3,
+            self._wo,
+            self._bo,
+            self._logits,
+        )
+        self._dense = (
+            self._padded,
+            self._cols1,
+            self._w1m,
+            self._cols2,
+            self._w2m,
+            self._out1,
+            self._out2,
+        )
         self._since_refresh = -1  # no state yet
 
     def act(self, observation: np.ndarray) -> int:
         """The greedy action for one (4, 84, 84) uint8 observation (ties: the lowest index)."""
         k = self._kernels
-        p1, stride1, p2, stride2 = self._geometry
         shifted = 0 <= self._since_refresh < self._refresh_every - 1 and np.array_equal(
             observation[:-1], self._last[1:]
         )
         self._last[:] = observation
         self._slot = (self._slot + 1) % self._counts.size
         if shifted:
-            action = k.step(
-                observation[-1],
-                self._slot,
-                self._prev,
-                self._ys,
-                self._xs,
-                self._ds,
-                self._counts,
-                p1,
-                stride1,
-                self._w1s,
-                self._z1,
-                self._b1,
-                self._h1,
-                p2,
-                stride2,
-                self._w2s,
-                self._z2,
-                self._b2,
-                self._h2,
-                self._w3t,
-                self._z3,
-                self._b3,
-                self._wo,
-                self._bo,
-                self._logits,
-            )
+            action = k.step(observation[-1], self._slot, *self._state)
             self._since_refresh += 1
         else:
-            action = k.refresh(
-                observation,
-                self._slot,
-                self._prev,
-                self._ys,
-                self._xs,
-                self._ds,
-                self._counts,
-                self._padded,
-                self._cols1,
-                self._w1m,
-                p1,
-                stride1,
-                self._z1,
-                self._b1,
-                self._h1,
-                p2,
-                stride2,
-                self._cols2,
-                self._w2m,
-                self._z2,
-                self._b2,
-                self._h2,
-                self._w3t,
-                self._z3,
-                self._wo,
-                self._bo,
-                self._b3,
-                self._logits,
-                self._out1,
-                self._out2,
-            )
+            action = k.refresh(observation, self._slot, *self._state, *self._dense)
             self._since_refresh = 0
         return int(action)
 

@@ -93,7 +93,8 @@ def test_sigkill_at_random_points_then_resume_is_bit_identical(tmp_path, referen
 
 
 @pytest.mark.slow
-def test_sigint_stops_at_a_clean_point_and_resume_matches(tmp_path, reference):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, signum):
     d = tmp_path / "run"
     proc = subprocess.Popen(
         command(d, "budget.generations=6"),
@@ -104,15 +105,38 @@ def test_sigint_stops_at_a_clean_point_and_resume_matches(tmp_path, reference):
     )
     while rows(d) < 1 and proc.poll() is None:
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130
+    assert proc.returncode == 128 + signum
     assert "Continue with: python -m es_atari" in err and f"hydra.run.dir={d}" in err
     assert "Traceback" not in err
     status = runlog.read_json(d / runlog.STATUS_FILE)
     assert status["state"] == "interrupted"
     assert checkpoint.checkpoints(d)[-1] == rows(d)  # a checkpoint of the last generation
     assert rows(d) < 6
+    out = run_cli(d, "budget.generations=6")
+    assert out.returncode == 0, out.stderr
+    assert shas(d) == shas(reference)
+
+
+@pytest.mark.slow
+def test_second_sigint_stops_at_once_keeping_the_last_checkpoint(tmp_path, reference):
+    d = tmp_path / "run"
+    proc = subprocess.Popen(
+        command(d, "budget.generations=6"),
+        cwd=ROOT,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    while rows(d) < 2 and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "stopped at once" in err and "Traceback" not in err
+    assert runlog.read_json(d / runlog.STATUS_FILE)["state"] == "interrupted"
     out = run_cli(d, "budget.generations=6")
     assert out.returncode == 0, out.stderr
     assert shas(d) == shas(reference)
