@@ -9,6 +9,7 @@ import os
 for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
+import contextlib  # noqa: E402
 import re  # noqa: E402
 import shutil  # noqa: E402
 import sys  # noqa: E402
@@ -72,6 +73,8 @@ def main(cfg: DictConfig) -> None:
         # it is ours and empty of results, so a refused command leaves nothing behind.
         if fresh and not is_run_dir(run_dir) and not (run_dir / ".hydra").exists():
             shutil.rmtree(run_dir, ignore_errors=True)
+            with contextlib.suppress(OSError):  # and the date folder Hydra made for it, if empty
+                run_dir.parent.rmdir()
         sys.exit(2)
 
 
@@ -95,6 +98,35 @@ def _preflight(argv: list[str]) -> None:
                 sys.exit(2)
 
 
+def _precheck(argv: list[str]) -> None:
+    """Compose the config once before Hydra does, so that a misspelt key, a value of the wrong
+    type or an unknown option is refused in one line (Hydra's own message spans several)."""
+    if any(arg.startswith("-") for arg in argv):
+        return  # --help, --cfg, --multirun, ...: Hydra's own business
+    from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    parser = OverridesParser.create()
+    try:
+        plain = [a for a in argv if not a.lstrip("+~").startswith("hydra")]
+        plain = [a for a in plain if not parser.parse_override(a).is_sweep_override()]
+        conf = str(Path(__file__).resolve().parents[1] / "conf")
+        with initialize_config_dir(version_base="1.3", config_dir=conf):
+            compose(config_name="config", overrides=plain)
+    except (HydraException, OmegaConfBaseException) as e:
+        parts: list[str] = []
+        for err in (e, e.__cause__):
+            lines = [ln.strip().rstrip(".") for ln in str(err or "").splitlines() if ln.strip()]
+            stop = ("Config search path", "full_key:", "To append to your config")
+            cut = next((k for k, ln in enumerate(lines) if ln.startswith(stop)), None)
+            parts += [ln for ln in lines[:cut] if ln not in parts]
+        print(f"error: {'; '.join(parts).replace(':;', ':')}", file=sys.stderr)
+        sys.exit(2)
+
+
 if __name__ == "__main__":
     _preflight(sys.argv[1:])
+    _precheck(sys.argv[1:])
     main()

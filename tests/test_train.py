@@ -108,6 +108,9 @@ def cli(*args, cwd=ROOT):
         ("backend.workers=0", "backend.workers=0 is invalid"),
         ("game=Pongg", "'Pong'"),
         ("es.rank_ties=dense", "valid: average, ordinal"),
+        ("budget=foo", "Available options in 'budget': local; paper; smoke"),
+        ("es.sigmaa=1", "Key 'sigmaa' not in 'ESConfig'"),
+        ("es.sigma=abc", "'abc' of type 'str' could not be converted to Float"),
     ],
 )
 def test_bad_values_refused_in_one_line(tmp_path, override, needle):
