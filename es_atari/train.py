@@ -357,19 +357,12 @@ def _generations(
     driver: DriverState,
     stop: dict[str, int],
 ) -> None:
+    """The generation loop: tasks out, scalars back, the update broadcast, one row logged."""
     es, budget = config["es"], config["budget"]
-    cap_cfg = es["episode_cap"]
-    cap_params = strategy.EpisodeCapParams(
-        cap_cfg["mode"],
-        cap_cfg["initial"],
-        cap_cfg["ratio"],
-        cap_cfg["minimum"],
-        cap_cfg["maximum"],
-    )
+    cap_params = strategy.EpisodeCapParams(**es["episode_cap"])
     progress = runlog.ProgressLog(run_dir / runlog.PROGRESS_FILE)
     progress.load(keep_below=driver.generation)  # rows after the checkpoint are redone
-    population, pairs = es["population"], es["population"] // 2
-    every = config["checkpoint"]["every"]
+    population = es["population"]
     start = time.perf_counter() - driver.wall_s
 
     def finished() -> bool:
@@ -390,66 +383,36 @@ def _generations(
         if [r.task.member for r in pop] != list(range(population)):
             raise RuntimeError(f"generation {generation}: results do not cover the population")
         returns = np.array([r.episode.episode_return for r in pop], dtype=np.float64)
-        lengths = np.array([r.episode.steps for r in pop])
-        infos = backend.tell(generation, returns.reshape(pairs, 2))
-        shas = {info.theta_sha256 for info in infos}
-        if len(shas) != 1:
+        infos = backend.tell(generation, returns.reshape(population // 2, 2))
+        if len({info.theta_sha256 for info in infos}) != 1:
+            shas = sorted({info.theta_sha256 for info in infos})
             raise ReplicaDivergenceError(f"generation {generation}: replicas disagree: {shas}")
-        info = infos[0]
-        gen_frames = sum(r.episode.frames for r in pop)
-        driver.frames += gen_frames
+
+        lengths = np.array([r.episode.steps for r in pop])
+        driver.frames += sum(r.episode.frames for r in pop)
         driver.steps += int(lengths.sum())
         driver.episodes += population
         driver.eval_frames += sum(r.episode.frames for r in evals)
-        gen_s = time.perf_counter() - gen_start
         driver.wall_s = time.perf_counter() - start
-        traffic = backend.traffic_bytes()
-        eval_mean = float(np.mean([r.episode.episode_return for r in evals])) if evals else None
-        row = {
-            "generation": generation,
-            "frames": driver.frames,
-            "steps": driver.steps,
-            "episodes": driver.episodes,
-            "wall_s": round(driver.wall_s, 3),
-            "generation_s": round(gen_s, 3),
-            "frames_per_s": round(gen_frames / gen_s, 1),
-            "pop_return_mean": float(returns.mean()),
-            "pop_return_median": float(np.median(returns)),
-            "pop_return_max": float(returns.max()),
-            "pop_return_min": float(returns.min()),
-            "pop_return_std": float(returns.std()),
-            "pop_length_mean": float(lengths.mean()),
-            "pop_truncated_frac": float(np.mean([r.episode.truncated for r in pop])),
-            "eval_return_mean": eval_mean,
-            "eval_episodes": len(evals),
-            "eval_frames": driver.eval_frames,
-            "episode_cap": cap,
-            "update_norm": info.update_norm,
-            "gradient_norm": info.gradient_norm,
-            "theta_norm": info.theta_norm,
-            "theta_sha256": info.theta_sha256,
-            "workers": backend.workers,
-            "busy_frac": round(sum(r.seconds for r in results) / (backend.workers * gen_s), 4),
-            "worker_failures": 0,
-            "bytes_per_worker": int(np.mean(traffic)),
-        }
+        row = _progress_row(
+            driver,
+            generation,
+            cap,
+            pop,
+            evals,
+            infos[0],
+            backend,
+            time.perf_counter() - gen_start,
+            sum(r.seconds for r in results),
+        )
         progress.append(row)
+        _log_generation(row)
         driver.generation += 1
         driver.episode_cap = strategy.next_episode_cap(cap, lengths, cap_params)
         status.update(generation=generation, frames=driver.frames, updated=time.time())
         runlog.write_json(run_dir / runlog.STATUS_FILE, status)
-        log.info(
-            "gen %4d | frames %11s | %6.0f fps | pop mean %7.1f max %7.1f | eval %s | cap %d | %.1fs",  # noqa: E501
-            generation,
-            f"{driver.frames:,}",
-            row["frames_per_s"],
-            row["pop_return_mean"],
-            row["pop_return_max"],
-            "   -  " if eval_mean is None else f"{eval_mean:7.1f}",
-            cap,
-            gen_s,
-        )
-        if driver.generation % every == 0 or finished() or stop:
+
+        if driver.generation % config["checkpoint"]["every"] == 0 or finished() or stop:
             _checkpoint(backend, run_dir, driver, config)
         if stop:
             raise Interrupted(
@@ -457,3 +420,64 @@ def _generations(
                 f"stopped by {signal.Signals(stop['signum']).name} after generation {generation} "
                 f"(checkpoint written). Continue with: {_resume_command(run_dir)}",
             )
+
+
+def _progress_row(
+    driver: DriverState,
+    generation: int,
+    cap: int,
+    pop,
+    evals,
+    info,
+    backend: Backend,
+    gen_s: float,
+    busy_s: float,
+) -> dict[str, Any]:
+    """One progress.csv row (columns: runlog.PROGRESS_COLUMNS)."""
+    returns = np.array([r.episode.episode_return for r in pop], dtype=np.float64)
+    frames = sum(r.episode.frames for r in pop)
+    return {
+        "generation": generation,
+        "frames": driver.frames,
+        "steps": driver.steps,
+        "episodes": driver.episodes,
+        "wall_s": round(driver.wall_s, 3),
+        "generation_s": round(gen_s, 3),
+        "frames_per_s": round(frames / gen_s, 1),
+        "pop_return_mean": float(returns.mean()),
+        "pop_return_median": float(np.median(returns)),
+        "pop_return_max": float(returns.max()),
+        "pop_return_min": float(returns.min()),
+        "pop_return_std": float(returns.std()),
+        "pop_length_mean": float(np.mean([r.episode.steps for r in pop])),
+        "pop_truncated_frac": float(np.mean([r.episode.truncated for r in pop])),
+        "eval_return_mean": (
+            float(np.mean([r.episode.episode_return for r in evals])) if evals else None
+        ),
+        "eval_episodes": len(evals),
+        "eval_frames": driver.eval_frames,
+        "episode_cap": cap,
+        "update_norm": info.update_norm,
+        "gradient_norm": info.gradient_norm,
+        "theta_norm": info.theta_norm,
+        "theta_sha256": info.theta_sha256,
+        "workers": backend.workers,
+        "busy_frac": round(busy_s / (backend.workers * gen_s), 4),
+        "worker_failures": 0,
+        "bytes_per_worker": int(np.mean(backend.traffic_bytes())),
+    }
+
+
+def _log_generation(row: dict[str, Any]) -> None:
+    evaluation = row["eval_return_mean"]
+    log.info(
+        "gen %4d | frames %11s | %6.0f fps | pop mean %7.1f max %7.1f | eval %s | cap %d | %.1fs",
+        row["generation"],
+        f"{row['frames']:,}",
+        row["frames_per_s"],
+        row["pop_return_mean"],
+        row["pop_return_max"],
+        "   -  " if evaluation is None else f"{evaluation:7.1f}",
+        row["episode_cap"],
+        row["generation_s"],
+    )
