@@ -122,6 +122,14 @@ def _precheck(argv: list[str]) -> None:
             stop = ("Config search path", "full_key:", "To append to your config")
             cut = next((k for k, ln in enumerate(lines) if ln.startswith(stop)), None)
             parts += [ln for ln in lines[:cut] if ln not in parts]
+        if any(
+            w in " ".join(parts)
+            for w in ("LexerNoViableAlt", "mismatched input", "token recognition")
+        ):
+            parts.append(
+                "quote values with spaces, quotes or commas for Hydra, e.g. "
+                "'game=\"Montezuma'\\''s Revenge\"', or give the ALE id: game=MontezumaRevenge"
+            )
         print(f"error: {'; '.join(parts).replace(':;', ':')}", file=sys.stderr)
         sys.exit(2)
 
