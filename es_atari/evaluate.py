@@ -108,6 +108,9 @@ def evaluate_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> 
             f"{run_dir} has no {runlog.FINAL_THETA_FILE}: the run has not finished training"
         )
     cfg = OmegaConf.load(config_path)
+    if "evaluate" not in cfg:  # a run from before the evaluation existed: the default protocol
+        defaults = OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "config.yaml")
+        cfg.evaluate = defaults.evaluate
     for item in overrides:
         key, _, _ = item.partition("=")
         if not key.startswith("evaluate.") or "=" not in item:
