@@ -38,6 +38,17 @@ def run_cli(run_dir: Path, *extra: str, timeout: float = 180) -> subprocess.Comp
     )
 
 
+def start(run_dir: Path) -> subprocess.Popen:
+    """The 6-generation run in the background, its output captured."""
+    return subprocess.Popen(
+        command(run_dir, "budget.generations=6"),
+        cwd=ROOT,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+
+
 def shas(run_dir: Path) -> list[str]:
     df = pd.read_csv(run_dir / runlog.PROGRESS_FILE)
     assert df["generation"].tolist() == list(range(len(df)))  # no duplicate or missing rows
@@ -96,13 +107,7 @@ def test_sigkill_at_random_points_then_resume_is_bit_identical(tmp_path, referen
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, signum):
     d = tmp_path / "run"
-    proc = subprocess.Popen(
-        command(d, "budget.generations=6"),
-        cwd=ROOT,
-        text=True,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
+    proc = start(d)
     while rows(d) < 1 and proc.poll() is None:
         time.sleep(0.05)
     proc.send_signal(signum)
@@ -122,13 +127,7 @@ def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, s
 @pytest.mark.slow
 def test_second_sigint_stops_at_once_keeping_the_last_checkpoint(tmp_path, reference):
     d = tmp_path / "run"
-    proc = subprocess.Popen(
-        command(d, "budget.generations=6"),
-        cwd=ROOT,
-        text=True,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
+    proc = start(d)
     while rows(d) < 2 and proc.poll() is None:
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
