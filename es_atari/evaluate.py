@@ -16,6 +16,7 @@ import os
 for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
+import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from multiprocessing import get_context  # noqa: E402
@@ -29,6 +30,7 @@ from es_atari import runlog  # noqa: E402
 
 STREAM_EVALUATION = 3
 EVAL_FILE = "eval.json"
+ARCHIVE_DIR = "evaluations"  # earlier eval.json files of this run
 VIDEO_FILE = "eval_episode0.gif"
 
 
@@ -43,14 +45,12 @@ def _init_worker(config: dict[str, Any], ale_id: str, run_dir: str) -> None:
     import cv2
     import torch
 
-    from es_atari.replica import make_env, make_policy
+    from es_atari.replica import make_eval_env, make_policy
     from es_atari.strategy import sha256_of
 
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
-    env_cfg = dict(config["env"], max_episode_frames=config["evaluate"]["max_frames"])
-    env_cfg["noop_max"] = max(env_cfg["noop_max"], config["evaluate"]["noop_max"])
-    env = make_env(dict(config, env=env_cfg), ale_id)
+    env = make_eval_env(config, ale_id)
     policy = make_policy(config, env.n_actions)
     policy.set_reference_batch(
         runlog.load_reference_batch(Path(run_dir) / runlog.REFERENCE_BATCH_FILE)
@@ -181,8 +181,29 @@ def evaluate_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> 
         "wall_s": round(time.perf_counter() - start, 2),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
+    _archive_previous(run_dir)
     runlog.write_json(run_dir / EVAL_FILE, report)
     return report
+
+
+def _archive_previous(run_dir: Path) -> None:
+    """Keep an earlier eval.json (a run extended by a larger budget, or evaluated again) as
+    evaluations/eval-<its training frames>.json, so that no evaluation is lost."""
+    previous = run_dir / EVAL_FILE
+    if not previous.exists():
+        return
+    data = previous.read_bytes()
+    try:
+        frames = json.loads(data).get("training_frames")
+    except ValueError:
+        frames = None
+    stem = f"eval-{frames if frames is not None else 'unknown'}"
+    archive = run_dir / ARCHIVE_DIR / f"{stem}.json"
+    n = 1
+    while archive.exists() and archive.read_bytes() != data:
+        n += 1
+        archive = archive.with_name(f"{stem}-{n}.json")
+    runlog.write_bytes(archive, data)
 
 
 def _training_frames(run_dir: Path) -> int | None:

@@ -69,7 +69,23 @@ def es_params(config: dict[str, Any]) -> strategy.ESParams:
 
 
 def make_env(config: dict[str, Any], ale_id: str) -> AtariEnv:
+    """The training environment: `config.env` as it stands."""
     return AtariEnv(ale_id, Preprocessing(**config["env"]), seed=config["seed"])
+
+
+def make_eval_env(config: dict[str, Any], ale_id: str) -> AtariEnv:
+    """The Table 2 evaluation environment: `config.env` under the `config.evaluate` protocol.
+
+    The evaluation's frame cap replaces training's, and its no-op range must fit inside the
+    environment's (reset refuses a no-op count above `noop_max`).
+    """
+    env, protocol = config["env"], config["evaluate"]
+    eval_env = dict(
+        env,
+        max_episode_frames=protocol["max_frames"],
+        noop_max=max(env["noop_max"], protocol["noop_max"]),
+    )
+    return AtariEnv(ale_id, Preprocessing(**eval_env), seed=config["seed"])
 
 
 def make_policy(config: dict[str, Any], n_actions: int) -> AtariPolicy:

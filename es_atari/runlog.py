@@ -137,18 +137,19 @@ class ProgressLog:
         self.rows: list[dict[str, Any]] = []
 
     def load(self, keep_below: int) -> None:
-        """Continue an existing file, keeping the rows of generations < keep_below."""
+        """Continue an existing file, keeping the rows of generations < keep_below.
+
+        Kept rows are carried as the text they were written as: parsing and re-printing floats
+        (as pandas does) can change their last digit, and a resume must not alter logged rows.
+        """
         if not self.path.exists():
             return
-        import pandas as pd
-
-        df = pd.read_csv(self.path, dtype={"theta_sha256": str})
-        df = df[df["generation"] < keep_below]
-        self.rows = [
-            {k: (None if pd.isna(v) else v) for k, v in row.items()}
-            for row in df.to_dict("records")
-        ]
-        if [r["generation"] for r in self.rows] != list(range(keep_below)):
+        with self.path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            if reader.fieldnames != list(PROGRESS_COLUMNS):
+                raise RunDirError(f"{self.path} has columns {reader.fieldnames}, not this schema's")
+            self.rows = [row for row in reader if int(row["generation"]) < keep_below]
+        if [int(r["generation"]) for r in self.rows] != list(range(keep_below)):
             raise RunDirError(f"{self.path} lacks rows before generation {keep_below}")
 
     def append(self, row: dict[str, Any]) -> None:

@@ -197,7 +197,7 @@ def test_full_disk_is_reported_before_training(tmp_path, monkeypatch):
 def test_evaluation_protocol(tmp_path):
     """No-ops within 1..30, the frame cap respected, raw scores: replayed episode by episode."""
     from es_atari.evaluate import evaluate_run
-    from es_atari.replica import make_env, make_policy
+    from es_atari.replica import make_eval_env, make_policy
     from es_atari.rollout import run_episode
 
     d = tmp_path / "run"
@@ -223,11 +223,12 @@ def test_evaluation_protocol(tmp_path):
     assert max(saved["scores"]) > 1  # Space Invaders scores 5..30 per alien: not clipped
     assert saved["protocol"]["max_frames"] == 3000 and not saved["protocol"]["table2"]
     # the same episodes replayed here, by hand
-    cfg = make_config(*BASE, "game=SpaceInvaders", "env.max_episode_frames=3000")
+    cfg = make_config(*BASE, "game=SpaceInvaders", "evaluate.max_frames=3000")
     from omegaconf import OmegaConf
 
     config = OmegaConf.to_container(cfg, resolve=True)
-    env = make_env(config, "ALE/SpaceInvaders-v5")
+    env = make_eval_env(config, "ALE/SpaceInvaders-v5")
+    assert env.prep.max_episode_frames == 3000 and env.prep.noop_max >= 30
     policy = make_policy(config, env.n_actions)
     policy.set_reference_batch(runlog.load_reference_batch(d / runlog.REFERENCE_BATCH_FILE))
     theta = np.load(d / runlog.FINAL_THETA_FILE)
@@ -245,6 +246,12 @@ def test_evaluation_protocol(tmp_path):
             gif.seek(i)
             durations.append(gif.info["duration"])
         assert 2 <= gif.n_frames <= 20 and sum(durations) == pytest.approx(20 * 67, abs=67)
+    # evaluating again keeps the earlier evaluation, byte for byte, under evaluations/
+    first = (d / "eval.json").read_bytes()
+    evaluate_run(d, ["evaluate.episodes=2", "evaluate.max_frames=1000"])
+    frames = saved["training_frames"]
+    assert (d / "evaluations" / f"eval-{frames}.json").read_bytes() == first
+    assert runlog.read_json(d / "eval.json")["protocol"]["episodes"] == 2
 
 
 def test_evaluate_cli_refuses_unknown_keys_and_unfinished_runs(tmp_path):

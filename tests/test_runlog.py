@@ -1,0 +1,42 @@
+"""The run-log writer: what a resume keeps of progress.csv."""
+
+from __future__ import annotations
+
+import pytest
+
+from es_atari import runlog
+
+
+def row(generation: int) -> dict:
+    values = dict.fromkeys(runlog.PROGRESS_COLUMNS, "")
+    # a mean whose shortest repr pandas' default float parser does not give back
+    values.update(generation=generation, pop_return_mean=-20.733333333333334 - generation)
+    values.update(theta_sha256="0123456789" * 6 + "abcd", eval_return_mean=None)
+    return values
+
+
+def test_resume_keeps_logged_rows_byte_for_byte(tmp_path):
+    path = tmp_path / runlog.PROGRESS_FILE
+    log = runlog.ProgressLog(path)
+    for g in range(3):
+        log.append(row(g))
+    before = path.read_text().splitlines()
+
+    resumed = runlog.ProgressLog(path)
+    resumed.load(keep_below=2)  # generation 2 is after the checkpoint: it is redone
+    resumed.append(row(2) | {"workers": 7})
+    after = path.read_text().splitlines()
+
+    assert after[:3] == before[:3]  # header and generations 0, 1 untouched
+    assert after[3] != before[3] and after[3].startswith("2,")
+
+
+def test_resume_refuses_missing_rows_and_foreign_columns(tmp_path):
+    path = tmp_path / runlog.PROGRESS_FILE
+    log = runlog.ProgressLog(path)
+    log.append(row(0))
+    with pytest.raises(runlog.RunDirError, match="lacks rows before generation 2"):
+        runlog.ProgressLog(path).load(keep_below=2)
+    path.write_text("generation,frames\n0,10\n")
+    with pytest.raises(runlog.RunDirError, match="columns"):
+        runlog.ProgressLog(path).load(keep_below=1)
