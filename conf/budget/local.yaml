@@ -1,11 +1,14 @@
 # @package _global_
-# The default of `make reproduce`: one workstation (2+ cores), about 1 to 2 hours.
-# Starting point from es-atari-facts.md: a 2-core prototype with 30 antithetic pairs learned
-# Pong to a -2.9 evaluation in 60 minutes (33M frames). Everything the paper fixes is kept.
+# The default of `make reproduce`: one workstation (2+ cores), under 1.5 hours on 2 cores.
+# Everything the paper fixes is kept; only the population and the frames are scaled down.
+# Measured on 2 cores (docs/experiments.md): with 50M frames Pong scored -1.7 and -8.3 (seeds 0
+# and 1), both still improving, so the budget is 80M frames: about 80 minutes at the measured
+# 16,500 frames/s, inside the 2 hours a workstation run should take.
 budget:
   name: local
-  frames: 50000000
+  frames: 80000000
   generations: null
 es:
-  population: 60          # 30 antithetic pairs (facts note prototype)
+  population: 60          # 30 antithetic pairs: the facts note's 2-core prototype learned Pong
+                          # with it; at 16,500 frames/s a generation takes about 30 s
   eval_episodes: 2
