@@ -74,8 +74,15 @@ def discover(paths: list[Path]) -> list[Path]:
     return sorted(found)
 
 
+def _config_in_force(path: Path) -> Path:
+    """The config the run ended under: that of its last resume (a resume may extend the budget,
+    or change keys with resume.allow_config_change), else the one it started with."""
+    resumed = sorted((path / ".hydra").glob("resumed-*.yaml"))  # resumed-YYYYmmdd-HHMMSS.yaml
+    return resumed[-1] if resumed else path / ".hydra" / "config.yaml"
+
+
 def load_run(path: Path) -> Run:
-    config = yaml.safe_load((path / ".hydra" / "config.yaml").read_text()) or {}
+    config = yaml.safe_load(_config_in_force(path).read_text()) or {}
     status = _read_json(path / "status.json") or {}
     try:
         progress = pd.read_csv(path / "progress.csv", dtype={"theta_sha256": str})

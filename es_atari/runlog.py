@@ -16,11 +16,14 @@ keeps the two in step.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -123,6 +126,50 @@ class RunDirError(RuntimeError):
 
 def is_run_dir(path: Path) -> bool:
     return any((path / name).exists() for name in (PROGRESS_FILE, STATUS_FILE, RUN_FILE))
+
+
+LOCK_FILE = ".lock"
+
+
+@contextlib.contextmanager
+def exclusive(run_dir: Path) -> Iterator[None]:
+    """Hold `run_dir` for one training process: a second one is refused, naming the first.
+
+    Two processes training into one directory would interleave their progress rows and
+    checkpoints. The lock is an flock on run_dir/.lock, so the kernel releases it when its
+    holder dies, SIGKILL included. A directory this call created is removed again if what it
+    guards fails before writing anything else (a refused command leaves nothing behind).
+    """
+    created = not run_dir.exists()
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        handle = (run_dir / LOCK_FILE).open("a+")
+    except OSError:  # unwritable: the caller's own checks say so, in one line
+        yield
+        return
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "unknown"
+        handle.close()
+        raise RunDirError(
+            f"run directory {run_dir} is in use by another training process (pid {holder}); "
+            "nothing was changed"
+        ) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    try:
+        yield
+    except BaseException:
+        if created and [p.name for p in run_dir.iterdir()] == [LOCK_FILE]:
+            (run_dir / LOCK_FILE).unlink()
+            run_dir.rmdir()
+        raise
+    finally:
+        handle.close()
 
 
 class ProgressLog:

@@ -145,8 +145,18 @@ def train(cfg: DictConfig, run_dir: Path, hydra_files: dict[str, str] | None = N
         else (config["backend"]["workers"] or default_workers())
     )
     hydra_files = hydra_files or {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True)}
-    n_params = make_policy(config, game.n_actions).num_params
+    with runlog.exclusive(run_dir):
+        return _train_locked(config, game, workers, run_dir, hydra_files)
 
+
+def _train_locked(
+    config: dict[str, Any],
+    game: Game,
+    workers: int,
+    run_dir: Path,
+    hydra_files: dict[str, str],
+) -> Path:
+    n_params = make_policy(config, game.n_actions).num_params
     resume = None
     if runlog.is_run_dir(run_dir):
         resume = _resume_point(run_dir, config)

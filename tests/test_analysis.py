@@ -109,6 +109,15 @@ def test_discovers_runs_from_their_configs(run_root):
     ]
 
 
+def test_a_resumed_run_is_read_with_the_config_it_ended_under(tmp_path):
+    d = fake_run(tmp_path, "Pong", 3, "local", "finished", [-20.0], None)
+    ended = make_config("game=Pong", "seed=3", "budget=local", "budget.name=tuning")
+    for stamp, cfg in (("20261212-101500", ended), ("20261212-093000", make_config("game=Pong"))):
+        runlog.write_text(d / ".hydra" / f"resumed-{stamp}.yaml", OmegaConf.to_yaml(cfg))
+    (run,) = load_runs([tmp_path])
+    assert (run.budget, run.seed) == ("tuning", 3)
+
+
 def test_table2_values(report):
     table = pd.read_csv(report / "table2.csv").set_index("game")
     assert len(table) == 50

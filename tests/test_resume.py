@@ -173,6 +173,19 @@ def test_resume_refuses_a_changed_config_and_names_the_keys(tmp_path, reference)
     assert shas(d) == shas(reference)[:3]
 
 
+@pytest.mark.slow
+def test_a_second_process_on_the_same_run_directory_is_refused(tmp_path):
+    d = tmp_path / "run"
+    first = start(d)
+    while rows(d) < 1 and first.poll() is None:
+        time.sleep(0.05)
+    second = run_cli(d, "budget.generations=6")
+    assert second.returncode == 2 and "Traceback" not in second.stderr
+    assert f"in use by another training process (pid {first.pid})" in second.stderr
+    first.communicate(timeout=180)
+    assert first.returncode == 0 and rows(d) == 6  # the first run was not disturbed
+
+
 def test_unwritable_run_directory_is_reported_before_training(tmp_path):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a directory")

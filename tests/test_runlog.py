@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from es_atari import runlog
@@ -40,3 +42,20 @@ def test_resume_refuses_missing_rows_and_foreign_columns(tmp_path):
     path.write_text("generation,frames\n0,10\n")
     with pytest.raises(runlog.RunDirError, match="columns"):
         runlog.ProgressLog(path).load(keep_below=1)
+
+
+def test_a_run_directory_is_held_by_one_process(tmp_path):
+    run_dir = tmp_path / "run"
+    held = rf"in use by another training process \(pid {os.getpid()}\)"
+    with runlog.exclusive(run_dir), pytest.raises(runlog.RunDirError, match=held):  # noqa: SIM117
+        with runlog.exclusive(run_dir):
+            pass
+    with runlog.exclusive(run_dir):  # released on exit
+        pass
+
+
+def test_a_refused_run_leaves_no_directory_it_created(tmp_path):
+    run_dir = tmp_path / "new" / "run"
+    with pytest.raises(RuntimeError), runlog.exclusive(run_dir):
+        raise RuntimeError("refused before anything was written")
+    assert not run_dir.exists()
