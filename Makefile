@@ -45,8 +45,10 @@ reproduce: install
 	  'hydra.run.dir="$(RUN_DIR)"' $(ARGS)
 	$(PY) -m analysis "$(RUN_DIR)" --out "$(RUN_DIR)/report"
 
-# The Table 2 comparison and learning curves from every run under runs/ (or RUNS=...).
-RUNS   ?= runs
+# The Table 2 comparison and learning curves from every run under runs/ but runs/tuning/ (or
+# RUNS=...). runs/tuning/ holds the experiments behind the budgets (docs/experiments.md): forks
+# and superseded budgets, which would otherwise stand in Table 2 for the budget they tested.
+RUNS   ?= $(filter-out runs/tuning,$(wildcard runs/*))
 REPORT ?= report
 report: install
 	$(PY) -m analysis $(RUNS) --out $(REPORT)

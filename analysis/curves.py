@@ -121,6 +121,38 @@ def write_figures(runs: list[Run], out: Path) -> list[Path]:
     return written
 
 
+def write_run_comparison(runs: list[Run], out: Path) -> list[Path]:
+    """Per game with more than one run: every run's own curve (the unperturbed theta's score,
+    smoothed) against frames, whatever its budget, so that tuning runs and superseded budgets
+    can be read beside the selected ones."""
+    out.mkdir(parents=True, exist_ok=True)
+    games: dict[str, list[Run]] = {}
+    for run in runs:
+        if run.progress["eval_return_mean"].notna().any():
+            games.setdefault(reference.paper_name(run.game) or run.game, []).append(run)
+    written: list[Path] = []
+    for game, game_runs in sorted(games.items()):
+        if len(game_runs) < 2:
+            continue
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        for run in sorted(game_runs, key=lambda r: (r.budget, r.seed, str(r.path))):
+            df = run.progress.dropna(subset=["eval_return_mean"])
+            ax.plot(
+                df["frames"].to_numpy(float) / 1e6,
+                _smooth(df["eval_return_mean"].to_numpy(float), window=9),
+                linewidth=1.2,
+                label=f"{run.budget}, seed {run.seed} ({run.path.parent.parent.name})",
+            )
+        ax.set_title(f"{game}: every run (unperturbed theta, smoothed over 9 generations)")
+        ax.set_xlabel(AXES["frames"][2])
+        ax.set_ylabel("episode return (raw game score)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        written += _save(fig, out / f"runs_{reference.key(game)}")
+    return written
+
+
 def _save(fig, stem: Path) -> list[Path]:
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     fig.savefig(paths[0], dpi=110)

@@ -251,6 +251,13 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
     for path in written:
         if path.suffix == ".png" and path.stem.startswith("curves_"):
             md.append(f"![{path.stem}](figures/{path.name})\n")
+    compared = [p for p in curves.write_run_comparison(runs, figures) if p.suffix == ".png"]
+    if compared:
+        md.append(
+            "Every run of a game, one line each, whatever its budget (the plots above show "
+            "only the runs behind Table 2):\n"
+        )
+        md.extend(f"![{path.stem}](figures/{path.name})\n" for path in compared)
     md.append("## Protocol, budgets and versions\n")
     md.append(
         "Training: OpenAI-ES with antithetic sampling, centered ranks, Adam and weight "

@@ -183,10 +183,15 @@ def test_figures_and_report_page(report):
         assert png.stat().st_size > 10_000
         assert "<svg" in svg.read_text()[:500]
     assert "Pong (local budget)" in (figures / "curves_pong.svg").read_text()
+    # every Pong run, the smoke one beside the two local ones; Breakout has one run: no figure
+    every = (figures / "runs_pong.svg").read_text()
+    assert all(f"{b}, seed {s}" in every for b, s in (("local", 0), ("local", 1), ("smoke", 0)))
+    assert not (figures / "runs_breakout.png").exists()
     page = (report / "README.md").read_text()
     for needle in (
         "## Table 2, reproduced",
         "figures/grid_frames.png",
+        "figures/runs_pong.png",
         "running",
         "failed",
         "python -m analysis",
