@@ -1,0 +1,5 @@
+- game="Seaquest"
+- budget=local
+- seed=0
+- backend=pool
+- budget.frames=8000000
