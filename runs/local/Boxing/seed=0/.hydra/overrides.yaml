@@ -1,0 +1,5 @@
+- game="Boxing"
+- budget=local
+- seed=0
+- backend=pool
+- budget.frames=10000000
