@@ -1,12 +1,13 @@
 # @package _global_
-# The default of `make reproduce`: one workstation (2+ cores), under 1.5 hours on 2 cores.
+# The default of `make reproduce`: one workstation (2+ cores), about 2 hours on 2 cores.
 # Everything the paper fixes is kept; only the population and the frames are scaled down.
-# Measured on 2 cores (docs/experiments.md): Pong seed 1 scored -8.3 at 50M frames and -1.9 at
-# 80M, still improving; seed 0 scored -1.7 at 50M. So the budget is 90M frames: about 90 minutes
-# at the measured 16,500-18,500 frames/s, inside the 2 hours a workstation run should take.
+# Measured on 2 cores (docs/experiments.md), Pong seed 1: -8.3 at 50M frames, -1.9 at 80M, -1.6
+# at 90M, -1.3 at 102M, then +8.0 at 115M after 113 minutes of training (seed 0: -1.7 at 50M).
+# So the budget is 115M frames: about 1.9 hours at the measured 16,000-18,500 frames/s, the most
+# that fits the 2 hours a workstation run should take.
 budget:
   name: local
-  frames: 90000000
+  frames: 115000000
   generations: null
 es:
   population: 60          # 30 antithetic pairs: the facts note's 2-core prototype learned Pong
