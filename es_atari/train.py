@@ -12,6 +12,7 @@ checkpoint; a second SIGINT stops at once, keeping the last checkpoint.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import platform
@@ -20,6 +21,7 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -145,18 +147,25 @@ def train(cfg: DictConfig, run_dir: Path, hydra_files: dict[str, str] | None = N
         else (config["backend"]["workers"] or default_workers())
     )
     hydra_files = hydra_files or {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True)}
-    with runlog.exclusive(run_dir):
-        return _train_locked(config, game, workers, run_dir, hydra_files)
-
-
-def _train_locked(
-    config: dict[str, Any],
-    game: Game,
-    workers: int,
-    run_dir: Path,
-    hydra_files: dict[str, str],
-) -> Path:
     n_params = make_policy(config, game.n_actions).num_params
+    with runlog.exclusive(run_dir):
+        opened = _open_run_dir(config, run_dir, hydra_files, n_params)
+        if opened is None:  # finished under this budget: nothing to train
+            _evaluate_if_missing(run_dir, config)
+            return run_dir
+        status, resume = opened
+        with _outcome_recorded(run_dir, status), _signals() as stop:
+            _train(config, game, workers, run_dir, status, resume, stop)
+        if config["evaluate"]["at_end"]:
+            _evaluate(run_dir)
+    return run_dir
+
+
+def _open_run_dir(
+    config: dict[str, Any], run_dir: Path, hydra_files: dict[str, str], n_params: int
+) -> tuple[dict[str, Any], dict[str, Any] | None] | None:
+    """Start a new run in `run_dir`, or prepare to resume the one it holds: the status to train
+    under and the resume point (None: from scratch). None if the run is already finished."""
     resume = None
     if runlog.is_run_dir(run_dir):
         resume = _resume_point(run_dir, config)
@@ -165,8 +174,7 @@ def _train_locked(
         status.setdefault("started", time.time())
         if status.get("state") == "finished" and _budget_met(status, config["budget"]):
             log.info("%s: already finished at %s frames; not retrained", run_dir, status["frames"])
-            _evaluate_if_missing(run_dir, config)
-            return run_dir
+            return None
         _check_writable(run_dir, config, n_params)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         runlog.write_text(
@@ -181,10 +189,15 @@ def _train_locked(
             runlog.write_text(run_dir / runlog.CONFIG_DIR / name, text)
         status = {"state": "running", "generation": -1, "frames": 0, "started": time.time()}
     runlog.write_json(run_dir / runlog.STATUS_FILE, status)
+    return status, resume
 
+
+@contextlib.contextmanager
+def _outcome_recorded(run_dir: Path, status: dict[str, Any]) -> Iterator[None]:
+    """Record in status.json how training ended, if it ended by an exception, so that a reader
+    of the run directory (the analysis, a sweep) never sees a dead run as "running"."""
     try:
-        with _signals() as stop:
-            _train(config, game, workers, run_dir, status, resume, stop)
+        yield
     except Interrupted as e:
         status.update(state="interrupted", updated=time.time())
         runlog.write_json(run_dir / runlog.STATUS_FILE, status)
@@ -196,9 +209,6 @@ def _train_locked(
         status["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
         runlog.write_json(run_dir / runlog.STATUS_FILE, status)
         raise
-    if config["evaluate"]["at_end"]:
-        _evaluate(run_dir)
-    return run_dir
 
 
 def _budget_met(status: dict[str, Any], budget: dict[str, Any]) -> bool:
