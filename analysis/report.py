@@ -174,10 +174,11 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
         "directories. Regenerate it at any time with the same command; it reads run "
         "directories only.\n"
     )
+    most_frames = int(runs_df["frames"].max()) if len(runs_df) else 0
     md.append(
-        "**Read our column for what it is**: our scores come from the budgets listed "
-        "below (tens of millions of frames at most on one workstation, or a few thousand "
-        "at the smoke budget); the paper's ES FF column is 1 billion frames on 720 CPUs.\n"
+        "**Read our column for what it is**: our scores come from the runs listed below, "
+        f"of {most_frames / 1e6:,.1f}M training frames at most (their `frames` column); the "
+        "paper's ES FF column is 1 billion frames per game on 720 CPUs.\n"
     )
     md.append("## Runs\n")
     md.append(_md(runs_df) if len(runs_df) else "No runs found.\n")

@@ -196,6 +196,7 @@ def test_figures_and_report_page(report):
         "failed",
         "python -m analysis",
         "## Protocol, budgets and versions",
+        "of 3.0M training frames at most",  # the longest fake run: 3 generations of 1M frames
     ):
         assert needle in page
 
