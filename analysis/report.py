@@ -174,7 +174,7 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
         "directories. Regenerate it at any time with the same command; it reads run "
         "directories only.\n"
     )
-    most_frames = int(runs_df["frames"].max()) if len(runs_df) else 0
+    most_frames = max((run.frames for run in runs), default=0)
     md.append(
         "**Read our column for what it is**: our scores come from the runs listed below, "
         f"of {most_frames / 1e6:,.1f}M training frames at most (their `frames` column); the "
