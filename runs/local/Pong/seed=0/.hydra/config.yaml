@@ -17,7 +17,7 @@ policy:
   forward: numba
   refresh_every: 100
 es:
-  population: 60
+  population: 40
   sigma: 0.02
   learning_rate: 0.01
   beta1: 0.9
@@ -37,7 +37,7 @@ es:
     seed: 123
     cache_dir: ~/.cache/es_atari
 budget:
-  name: local
+  name: pop40
   frames: 115000000
   generations: null
 backend:

@@ -2,3 +2,5 @@
 - budget=local
 - seed=0
 - backend=pool
+- budget.name=pop40
+- es.population=40

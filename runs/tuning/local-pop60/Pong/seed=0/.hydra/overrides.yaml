@@ -1,0 +1,4 @@
+- game="Pong"
+- budget=local
+- seed=0
+- backend=pool
