@@ -1,0 +1,6 @@
+- game="Pong"
+- budget=local
+- seed=1
+- backend=pool
+- budget.name=l2-0.05
+- es.l2=0.05
