@@ -1,0 +1,6 @@
+- game="Boxing"
+- budget=local
+- seed=0
+- backend=pool
+- budget.name=pop40
+- budget.frames=10000000
