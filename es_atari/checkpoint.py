@@ -37,6 +37,9 @@ FORMAT = 1
 
 # Config keys that do not change a run's results: a resume may change them freely.
 RESULT_NEUTRAL = ("backend", "budget", "checkpoint", "evaluate", "resume", "es.noise.cache_dir")
+# Result-changing keys added after runs were already made, with the value those older runs used
+# implicitly: an old run directory without the key is the same run as a new config with it.
+KEYS_ADDED_LATER = {"es.pair_starts": "independent"}
 
 
 @dataclass
@@ -168,7 +171,8 @@ def _neutral(key: str) -> bool:
 
 def result_config(config: dict[str, Any]) -> dict[str, Any]:
     """The flattened config keys that determine a run's results."""
-    return {k: v for k, v in _flatten(config).items() if not _neutral(k)}
+    flat = {**KEYS_ADDED_LATER, **_flatten(config)}
+    return {k: v for k, v in flat.items() if not _neutral(k)}
 
 
 def config_hash(config: dict[str, Any]) -> str:

@@ -16,7 +16,7 @@ from omegaconf import MISSING
 
 from es_atari.games import Game, UnknownGameError, resolve_game
 from es_atari.policy import FORWARDS, PADDINGS
-from es_atari.strategy import EPISODE_CAP_MODES, RANK_TIES
+from es_atari.strategy import EPISODE_CAP_MODES, PAIR_STARTS, RANK_TIES
 
 
 class ConfigError(ValueError):
@@ -71,6 +71,7 @@ class ESConfig:
     adam_epsilon: float = MISSING
     l2: float = MISSING
     rank_ties: str = MISSING
+    pair_starts: str = MISSING
     eval_episodes: int = MISSING
     episode_cap: EpisodeCapConfig = field(default_factory=EpisodeCapConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -162,6 +163,7 @@ def validate(cfg: Config) -> Game:
     need(es.adam_epsilon > 0, "es.adam_epsilon", es.adam_epsilon, "a number > 0")
     need(es.l2 >= 0, "es.l2", es.l2, "a number >= 0")
     need(es.rank_ties in RANK_TIES, "es.rank_ties", es.rank_ties, ", ".join(RANK_TIES))
+    need(es.pair_starts in PAIR_STARTS, "es.pair_starts", es.pair_starts, ", ".join(PAIR_STARTS))
     need(es.eval_episodes >= 0, "es.eval_episodes", es.eval_episodes, "an integer >= 0")
     cap = es.episode_cap
     need(

@@ -83,7 +83,10 @@ def generation_tasks(config: dict[str, Any], generation: int, step_cap: int) -> 
     rng = np.random.default_rng([config["seed"], STREAM_NOOPS, generation])
     count = es["population"] + es["eval_episodes"]
     noops = rng.integers(1, noop_max + 1, size=count) if noop_max > 0 else np.zeros(count, int)
-    tasks = [Task(generation, m, int(noops[m]), step_cap) for m in range(es["population"])]
+    member_noops = noops[: es["population"]]
+    if es["pair_starts"] == "shared":  # both members of pair i start from member 2i's draw
+        member_noops = np.repeat(member_noops[::2], 2)
+    tasks = [Task(generation, m, int(n), step_cap) for m, n in enumerate(member_noops)]
     tasks += [
         Task(generation, EVAL_MEMBER, int(noops[es["population"] + k]), step_cap, slot=k)
         for k in range(es["eval_episodes"])

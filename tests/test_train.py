@@ -8,9 +8,10 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from omegaconf import OmegaConf
 
-from es_atari import runlog
-from es_atari.train import train
+from es_atari import checkpoint, runlog
+from es_atari.train import generation_tasks, train
 
 from .conftest import ROOT, make_config
 
@@ -108,6 +109,7 @@ def cli(*args, cwd=ROOT):
         ("backend.workers=0", "backend.workers=0 is invalid"),
         ("game=Pongg", "'Pong'"),
         ("es.rank_ties=dense", "valid: average, ordinal"),
+        ("es.pair_starts=both", "valid: independent, shared"),
         ("budget=foo", "Available options in 'budget': local; paper; smoke"),
         ("es.sigmaa=1", "Key 'sigmaa' not in 'ESConfig'"),
         ("es.sigma=abc", "'abc' of type 'str' could not be converted to Float"),
@@ -121,6 +123,32 @@ def test_bad_values_refused_in_one_line(tmp_path, override, needle):
     errors = [line for line in out.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1
     assert not (tmp_path / "r").exists()  # a refused command leaves nothing behind
+
+
+def _noops(*overrides):
+    cfg = OmegaConf.to_container(make_config(*SMOKE, *overrides), resolve=True)
+    tasks = generation_tasks(cfg, generation=3, step_cap=100)
+    return [t.noops for t in tasks if t.member >= 0], [t.noops for t in tasks if t.member < 0]
+
+
+def test_shared_pair_starts_give_both_members_of_a_pair_one_start():
+    overrides = ("es.population=40", "es.eval_episodes=2")
+    independent, eval_independent = _noops(*overrides, "es.pair_starts=independent")
+    shared, eval_shared = _noops(*overrides, "es.pair_starts=shared")
+    assert shared[0::2] == shared[1::2] == independent[0::2]  # the pair takes its + draw
+    assert independent[0::2] != independent[1::2]  # per member otherwise (40 draws of 1..30)
+    assert eval_shared == eval_independent  # the unperturbed episodes are untouched
+
+
+def test_run_made_before_pair_starts_existed_is_the_same_run():
+    new = OmegaConf.to_container(make_config(*SMOKE), resolve=True)
+    old = {**new, "es": {k: v for k, v in new["es"].items() if k != "pair_starts"}}
+    assert checkpoint.config_differences(old, new) == []
+    assert checkpoint.config_hash(old) == checkpoint.config_hash(new)
+    shared = {**new, "es": {**new["es"], "pair_starts": "shared"}}
+    assert checkpoint.config_differences(old, shared) == [
+        "es.pair_starts: 'independent' -> 'shared'"
+    ]
 
 
 def test_existing_run_directory_is_never_overwritten(tmp_path):

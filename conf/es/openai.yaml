@@ -11,6 +11,9 @@ l2: 0.005                    # weight decay, added to the ascent direction befor
 rank_ties: average           # tied returns share their mean rank. The reference's argsort
                              # ("ordinal") gives tied members different weights for no reason,
                              # which adds noise early in Pong, where most returns are -21.
+pair_starts: independent     # no-op count at reset: drawn per member ("independent", as in the
+                             # reference code) or once per antithetic pair ("shared": common random
+                             # numbers, so a pair's return difference is less the start's doing)
 eval_episodes: 1             # unperturbed-theta episodes per generation, for eval_return_mean
 episode_cap:                 # agent steps per training episode (1 step = 4 frames)
   mode: fixed                # reference: a fixed 5,000-step cap; "adaptive" is the paper's

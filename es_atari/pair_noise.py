@@ -1,0 +1,181 @@
+"""`python -m es_atari.pair_noise RUN_DIR [--checkpoint NPZ] [--pairs 20] [--seed 0] [--out FILE]`
+
+How much of an antithetic pair's return difference is the perturbation's doing, and how much
+the episode's start? ES's gradient weighs each noise slice by d = rank(F+) - rank(F-); the part
+of d that changes when only the no-op count at reset changes is noise. This plays, from one ES
+state of a run (its newest checkpoint by default), `--pairs` random noise slices, each member
+(theta + sigma eps, theta - sigma eps) twice under each of the two `es.pair_starts` settings:
+
+  * shared: one no-op draw per pair and repeat, both members start from it;
+  * independent: a draw per member, as the reference code does.
+
+It reports, for each setting, the correlation across pairs between the return differences of
+the two repeats (the repeatable share of d's variance), d's variance, and, over all episodes,
+the spread of one member's returns between its 4 episodes against the spread between members.
+Episodes are capped at the run's training cap (`es.episode_cap.initial` agent steps). Writes
+the raw returns and the figures as JSON (default: RUN_DIR/pair_noise.json; nothing is
+overwritten) and prints them.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from multiprocessing import get_context  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+
+from es_atari import checkpoint, runlog  # noqa: E402
+
+SETTINGS = ("shared", "independent")
+REPEATS = 2
+_worker: dict[str, Any] = {}
+
+
+class PairNoiseError(RuntimeError):
+    """Bad input; the message is one line."""
+
+
+def _init_worker(config: dict[str, Any], ale_id: str, run_dir: str, npz: str) -> None:
+    from es_atari.replica import Replica, ReplicaSpec
+
+    _worker["replica"] = Replica(ReplicaSpec(config, ale_id, run_dir, npz))
+
+
+def _episode(job: tuple[int, int, int, int]) -> tuple[float, int]:
+    from es_atari import strategy
+    from es_atari.rollout import run_episode
+
+    index, sign, noops, step_cap = job
+    replica = _worker["replica"]
+    theta = strategy.perturb(replica.state.theta, replica.noise, index, sign, replica.params.sigma)
+    pol = replica.config["policy"]
+    frozen = replica.policy.freeze(theta, pol["forward"], pol["refresh_every"])
+    episode = run_episode(replica.env, frozen, noops, step_cap)
+    return episode.episode_return, episode.frames
+
+
+def jobs_for(
+    indices: np.ndarray, rng: np.random.Generator, noop_max: int, step_cap: int
+) -> list[tuple[int, int, int, int]]:
+    """Per pair, per repeat: (shared +, shared -, independent +, independent -)."""
+    jobs = []
+    for index in indices:
+        for _ in range(REPEATS):
+            shared, plus, minus = (int(n) for n in rng.integers(1, noop_max + 1, size=3))
+            jobs += [(int(index), +1, shared, step_cap), (int(index), -1, shared, step_cap)]
+            jobs += [(int(index), +1, plus, step_cap), (int(index), -1, minus, step_cap)]
+    return jobs
+
+
+def summarise(returns: np.ndarray) -> dict[str, Any]:
+    """`returns[pair, repeat, setting, sign]` -> the figures the module docstring names."""
+    out: dict[str, Any] = {}
+    for s, setting in enumerate(SETTINGS):
+        d = returns[:, :, s, 0] - returns[:, :, s, 1]
+        out[setting] = {
+            "repeat_correlation": float(np.corrcoef(d[:, 0], d[:, 1])[0, 1]),
+            "difference_variance": float(d.var(ddof=1)),
+        }
+    # one row per member: its REPEATS x settings episodes
+    members = returns.transpose(0, 3, 1, 2).reshape(2 * returns.shape[0], -1)
+    out["within_member_std"] = float(members.std(axis=1, ddof=1).mean())
+    out["between_member_std"] = float(members.mean(axis=1).std(ddof=1))
+    out["return_mean"] = float(returns.mean())
+    return out
+
+
+def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int) -> dict[str, Any]:
+    from es_atari.games import resolve_game
+
+    config_path = run_dir / runlog.CONFIG_DIR / "config.yaml"
+    if not config_path.exists():
+        raise PairNoiseError(f"{run_dir} is not a run directory (no .hydra/config.yaml)")
+    if npz is None:
+        latest = checkpoint.latest_valid(run_dir)
+        if latest is None:
+            raise PairNoiseError(f"{run_dir} has no valid checkpoint; pass --checkpoint")
+        npz = Path(latest["npz_path"])
+    if not npz.exists():
+        raise PairNoiseError(f"checkpoint {npz} does not exist")
+    if pairs < 3:
+        raise PairNoiseError(f"--pairs {pairs} is too few; valid: an integer >= 3")
+    config: dict[str, Any] = OmegaConf.to_container(  # type: ignore[assignment]
+        OmegaConf.load(config_path), resolve=True
+    )
+    from es_atari.replica import make_policy
+
+    game = resolve_game(config["game"])
+    noop_max, step_cap = config["env"]["noop_max"], config["es"]["episode_cap"]["initial"]
+    dim = make_policy(config, game.n_actions).num_params
+    rng = np.random.default_rng(seed)
+    indices = rng.integers(0, config["es"]["noise"]["size"] - dim + 1, size=pairs)
+    jobs = jobs_for(indices, rng, max(noop_max, 1), step_cap)
+    start = time.perf_counter()
+    with get_context("spawn").Pool(
+        workers, initializer=_init_worker, initargs=(config, game.ale_id, str(run_dir), str(npz))
+    ) as pool:
+        results = pool.map(_episode, jobs, chunksize=1)
+    returns = np.array([r for r, _ in results], dtype=np.float64)
+    returns = returns.reshape(pairs, REPEATS, len(SETTINGS), 2)
+    return {
+        "run_dir": str(run_dir),
+        "checkpoint": str(npz),
+        "game": game.name,
+        "pairs": pairs,
+        "seed": seed,
+        "step_cap": step_cap,
+        "frames": int(sum(f for _, f in results)),
+        "wall_s": round(time.perf_counter() - start, 1),
+        "figures": summarise(returns),
+        "returns_layout": "[pair][repeat][shared, independent][+, -]",
+        "returns": returns.tolist(),
+        "noise_indices": indices.tolist(),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    from es_atari.config import default_workers
+
+    parser = argparse.ArgumentParser(prog="python -m es_atari.pair_noise", description=__doc__)
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--checkpoint", type=Path, default=None)
+    parser.add_argument("--pairs", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=default_workers())
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+    out = args.out or args.run_dir / "pair_noise.json"
+    try:
+        if out.exists():
+            raise PairNoiseError(f"{out} exists; nothing was changed. Pass another --out")
+        report = measure(args.run_dir, args.checkpoint, args.pairs, args.seed, args.workers)
+    except PairNoiseError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    runlog.write_json(out, report)
+    fig = report["figures"]
+    for setting in SETTINGS:
+        print(
+            f"{setting:>11}: repeat correlation of d {fig[setting]['repeat_correlation']:.3f}, "
+            f"var(d) {fig[setting]['difference_variance']:.2f}"
+        )
+    print(
+        f"returns: mean {fig['return_mean']:.2f}, within-member std {fig['within_member_std']:.2f}"
+        f", between-member std {fig['between_member_std']:.2f}; {report['pairs']} pairs, "
+        f"{report['frames']:,} frames, {report['wall_s']:.0f} s -> {out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
