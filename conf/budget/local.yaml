@@ -1,20 +1,22 @@
 # @package _global_
-# The default of `make reproduce`: one workstation (2+ cores), about 2 hours on 2 cores.
-# Everything the paper fixes is kept; only the population and the frames are scaled down.
-# Measured on 2 cores (docs/experiments.md). With 60 episodes per generation Pong seed 1 scored
-# +8.0 at 115M frames (111 minutes) but seed 0 only -1.5, on a -1 to -4 plateau from 50M frames
-# to 130M. With 40 episodes (1.35x the updates per frame) seed 0 broke through at about 104M
-# frames and scored +7.4 at 115M, after 119 minutes of training; seed 1 did not leave the
-# plateau and scored -0.2 (119 minutes). So 40 against 60 is one win each; 40 stays, as it
-# reaches the plateau at least as fast.
-# So the budget is 115M frames: at the measured 16,000-17,500 frames/s, the most that fits the
-# 2 hours a workstation run should take.
+# The default of `make reproduce`: one workstation (2+ cores), about 1 hour on 2 cores.
+# Everything the paper fixes is kept; the population, the episode cap and the frames are scaled
+# down. Measured on 2 cores, Pong (docs/experiments.md has every run, the losing ones too).
 budget:
   name: local
-  frames: 115000000
+  frames: 60000000        # about 62 minutes at the measured 14,000-17,000 frames/s. With the
+                          # reference's 5,000-step cap, 115M frames (2 hours) left 2 runs of 4
+                          # on a plateau near 0; with the 1,000-step cap below seed 1 was past
+                          # it by 40M frames. More frames: budget.frames=110000000 (2 hours)
+                          # continues a finished run bit for bit.
   generations: null
 es:
   population: 40          # 20 antithetic pairs: more updates per frame than the facts note's
-                          # prototype (30 pairs), which left Pong seed 0 on a plateau; at
-                          # 16,500 frames/s a generation takes about 25 s
+                          # prototype (30 pairs); 40 and 60 were one Pong win each at 115M
   eval_episodes: 2
+  episode_cap:
+    initial: 1000         # agent steps (4,000 frames), not the reference's 5,000: Pong's score is
+                          # a sum over points, so a cut game still ranks the pair, and on the
+                          # plateau (2,600-step games) it buys 2.6x the directions per frame.
+                          # Measured on Pong only; the per-generation theta evaluation is cut
+                          # too. Games whose points come late want es.episode_cap.initial=5000.

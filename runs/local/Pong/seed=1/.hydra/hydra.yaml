@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: runs/local/Pong/seed=1
+    dir: runs/tuning/cap1000/Pong/seed=1
   sweep:
     dir: runs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${slug:${game}}/seed=${seed}
@@ -111,17 +111,20 @@ hydra:
   output_subdir: null
   overrides:
     hydra:
-    - hydra.run.dir="runs/local/Pong/seed=1"
+    - hydra.run.dir="runs/tuning/cap1000/Pong/seed=1"
     - hydra.mode=RUN
     task:
     - game="Pong"
     - budget=local
     - seed=1
     - backend=pool
+    - budget.name=cap1000
+    - budget.frames=110000000
+    - es.episode_cap.initial=1000
   job:
     name: train
     chdir: false
-    override_dirname: backend=pool,budget=local,game="Pong",seed=1
+    override_dirname: backend=pool,budget.frames=110000000,budget.name=cap1000,budget=local,es.episode_cap.initial=1000,game="Pong",seed=1
     id: ???
     num: ???
     config_name: config
@@ -146,7 +149,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/runs/local/Pong/seed=1
+    output_dir: /work/main/runs/tuning/cap1000/Pong/seed=1
     choices:
       budget: local
       backend: pool

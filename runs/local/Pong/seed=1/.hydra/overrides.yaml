@@ -2,3 +2,6 @@
 - budget=local
 - seed=1
 - backend=pool
+- budget.name=cap1000
+- budget.frames=110000000
+- es.episode_cap.initial=1000

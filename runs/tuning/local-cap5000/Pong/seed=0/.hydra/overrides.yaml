@@ -1,0 +1,6 @@
+- game="Pong"
+- budget=local
+- seed=0
+- backend=pool
+- budget.name=pop40
+- es.population=40

@@ -1,0 +1,4 @@
+- game="Pong"
+- budget=local
+- seed=1
+- backend=pool
