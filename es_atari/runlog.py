@@ -54,7 +54,8 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "pop_length_mean": "mean agent steps of the population episodes",
     "pop_truncated_frac": "fraction of population episodes stopped by the episode cap",
     "eval_return_mean": "mean raw return of the unperturbed theta (no noise) this generation, "
-    "before the update; empty when es.eval_episodes is 0",
+    "before the update, under the same episode cap as the population (so not a full game when "
+    "the cap cuts games short); empty when es.eval_episodes is 0",
     "eval_episodes": "evaluation episodes behind eval_return_mean",
     "eval_frames": "cumulative evaluation frames (not counted in frames)",
     "episode_cap": "agent-step cap that applied to this generation's episodes",

@@ -13,7 +13,9 @@ rank_ties: average           # tied returns share their mean rank. The reference
                              # which adds noise early in Pong, where most returns are -21.
 pair_starts: independent     # no-op count at reset: drawn per member ("independent", as in the
                              # reference code) or once per antithetic pair ("shared": common random
-                             # numbers, so a pair's return difference is less the start's doing)
+                             # numbers). Measured on Pong (python -m es_atari.pair_noise): shared
+                             # starts left the variance of a pair's return difference as it was
+                             # (29.8 against 31.1), so the reference's choice stays.
 eval_episodes: 1             # unperturbed-theta episodes per generation, for eval_return_mean
 episode_cap:                 # agent steps per training episode (1 step = 4 frames)
   mode: fixed                # reference: a fixed 5,000-step cap; "adaptive" is the paper's
