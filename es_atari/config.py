@@ -16,7 +16,11 @@ from omegaconf import MISSING
 
 from es_atari.games import Game, UnknownGameError, resolve_game
 from es_atari.policy import FORWARDS, PADDINGS
-from es_atari.strategy import EPISODE_CAP_MODES, PAIR_STARTS, RANK_TIES
+from es_atari.strategy import EPISODE_CAP_MODES, RANK_TIES
+
+# How a generation's episodes start (the training loop's choice, not the ES core's): a no-op
+# draw per member, or one per antithetic pair.
+PAIR_STARTS = ("independent", "shared")
 
 
 class ConfigError(ValueError):

@@ -1,8 +1,9 @@
 """`python -m es_atari.pair_noise RUN_DIR [--checkpoint NPZ] [--pairs 20] [--seed 0] [--out FILE]`
 
-How much of an antithetic pair's return difference is the perturbation's doing, and how much
-the episode's start? ES's gradient weighs each noise slice by d = rank(F+) - rank(F-); the part
-of d that changes when only the no-op count at reset changes is noise. This plays, from one ES
+How much of an antithetic pair's return difference d = F(theta + sigma eps) - F(theta - sigma
+eps) is the perturbation's doing, and how much the episode's start? ES's gradient weighs each
+noise slice by its pair's rank difference, which follows d; the part of d that changes when only
+the no-op count at reset changes is noise. This plays, from one ES
 state of a run (its newest checkpoint by default), `--pairs` random noise slices, each member
 (theta + sigma eps, theta - sigma eps) twice under each of the two `es.pair_starts` settings:
 

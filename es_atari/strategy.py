@@ -38,7 +38,6 @@ import numpy as np
 
 RANK_TIES = ("average", "ordinal")
 EPISODE_CAP_MODES = ("fixed", "adaptive")
-PAIR_STARTS = ("independent", "shared")
 
 # Independent random streams derived from the run's seed; each is SeedSequence([seed, stream, ...]).
 STREAM_NOISE_INDICES = 0
