@@ -6,9 +6,10 @@ budget:
   name: local
   frames: 60000000        # about 62 minutes at the measured 14,000-17,000 frames/s. With the
                           # reference's 5,000-step cap, 115M frames (2 hours) left 2 runs of 4
-                          # on a plateau near 0; with the 1,000-step cap below seed 1 was past
-                          # it by 40M frames. More frames: budget.frames=110000000 (2 hours)
-                          # continues a finished run bit for bit.
+                          # on a plateau near 0; with the 1,000-step cap below, seed 1 was past
+                          # it by 40M frames (+15.7 at 60M), seed 0 on one from 20M (-3.1): the
+                          # same one seed of two in half the time. More frames:
+                          # budget.frames=110000000 (2 hours) continues a run bit for bit.
   generations: null
 es:
   population: 40          # 20 antithetic pairs: more updates per frame than the facts note's

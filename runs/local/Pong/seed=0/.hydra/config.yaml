@@ -25,10 +25,11 @@ es:
   adam_epsilon: 1.0e-08
   l2: 0.005
   rank_ties: average
+  pair_starts: independent
   eval_episodes: 2
   episode_cap:
     mode: fixed
-    initial: 5000
+    initial: 1000
     ratio: 2.0
     minimum: 100
     maximum: 27000
@@ -37,8 +38,8 @@ es:
     seed: 123
     cache_dir: ~/.cache/es_atari
 budget:
-  name: pop40
-  frames: 115000000
+  name: local
+  frames: 60000000
   generations: null
 backend:
   name: pool

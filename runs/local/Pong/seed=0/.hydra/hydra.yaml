@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: runs/tuning/pop40/Pong/seed=0
+    dir: runs/local/Pong/seed=0
   sweep:
     dir: runs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${slug:${game}}/seed=${seed}
@@ -111,19 +111,17 @@ hydra:
   output_subdir: null
   overrides:
     hydra:
-    - hydra.run.dir="runs/tuning/pop40/Pong/seed=0"
+    - hydra.run.dir="runs/local/Pong/seed=0"
     - hydra.mode=RUN
     task:
     - game="Pong"
     - budget=local
     - seed=0
     - backend=pool
-    - budget.name=pop40
-    - es.population=40
   job:
     name: train
     chdir: false
-    override_dirname: backend=pool,budget.name=pop40,budget=local,es.population=40,game="Pong",seed=0
+    override_dirname: backend=pool,budget=local,game="Pong",seed=0
     id: ???
     num: ???
     config_name: config
@@ -148,7 +146,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/runs/tuning/pop40/Pong/seed=0
+    output_dir: /work/main/runs/local/Pong/seed=0
     choices:
       budget: local
       backend: pool

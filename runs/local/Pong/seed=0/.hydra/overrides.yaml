@@ -2,5 +2,3 @@
 - budget=local
 - seed=0
 - backend=pool
-- budget.name=pop40
-- es.population=40
