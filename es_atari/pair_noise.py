@@ -54,14 +54,11 @@ def _init_worker(config: dict[str, Any], ale_id: str, run_dir: str, npz: str) ->
 
 def _episode(job: tuple[int, int, int, int]) -> tuple[float, int]:
     from es_atari import strategy
-    from es_atari.rollout import run_episode
 
     index, sign, noops, step_cap = job
     replica = _worker["replica"]
     theta = strategy.perturb(replica.state.theta, replica.noise, index, sign, replica.params.sigma)
-    pol = replica.config["policy"]
-    frozen = replica.policy.freeze(theta, pol["forward"], pol["refresh_every"])
-    episode = run_episode(replica.env, frozen, noops, step_cap)
+    episode = replica.play(theta, noops, step_cap)
     return episode.episode_return, episode.frames
 
 
@@ -72,7 +69,8 @@ def jobs_for(
     jobs = []
     for index in indices:
         for _ in range(REPEATS):
-            shared, plus, minus = (int(n) for n in rng.integers(1, noop_max + 1, size=3))
+            draws = rng.integers(1, noop_max + 1, size=3) if noop_max > 0 else [0, 0, 0]
+            shared, plus, minus = (int(n) for n in draws)
             jobs += [(int(index), +1, shared, step_cap), (int(index), -1, shared, step_cap)]
             jobs += [(int(index), +1, plus, step_cap), (int(index), -1, minus, step_cap)]
     return jobs
@@ -120,7 +118,7 @@ def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int
     dim = make_policy(config, game.n_actions).num_params
     rng = np.random.default_rng(seed)
     indices = rng.integers(0, config["es"]["noise"]["size"] - dim + 1, size=pairs)
-    jobs = jobs_for(indices, rng, max(noop_max, 1), step_cap)
+    jobs = jobs_for(indices, rng, noop_max, step_cap)
     start = time.perf_counter()
     with get_context("spawn").Pool(
         workers, initializer=_init_worker, initargs=(config, game.ale_id, str(run_dir), str(npz))

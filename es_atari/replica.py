@@ -144,10 +144,14 @@ class Replica:
                 1 - 2 * sign,
                 self.params.sigma,
             )
+        episode = self.play(theta, task.noops, task.step_cap)
+        return Result(task, episode, time.perf_counter() - start)
+
+    def play(self, theta: np.ndarray, noops: int, step_cap: int) -> Episode:
+        """One greedy episode of the policy with parameters `theta` (VBN statistics refreshed)."""
         pol = self.config["policy"]
         frozen = self.policy.freeze(theta, pol["forward"], pol["refresh_every"])
-        episode = run_episode(self.env, frozen, task.noops, task.step_cap)
-        return Result(task, episode, time.perf_counter() - start)
+        return run_episode(self.env, frozen, noops, step_cap)
 
     def tell(self, generation: int, returns: np.ndarray) -> strategy.TellInfo:
         if generation != self.state.generation:
