@@ -38,17 +38,19 @@ format: install
 	$(VENV)/bin/ruff check --fix .
 
 # One game end to end: train (the Table 2 evaluation runs at the end), then the report of that
-# run in <run dir>/report/. The run lands in runs/<budget>/<Game>/seed=<n>; running the same
-# command again resumes it if it was stopped, and does not retrain it if it finished.
+# run in <run dir>/report/. The run lands in runs/<budget>/<Game>/seed=<n> (git-ignored: the
+# project's own runs are committed under runs/results/, so a fresh clone trains); running the
+# same command again resumes it if it was stopped, and does not retrain it if it finished.
 reproduce: install
 	$(PY) -m es_atari "game=\"$(GAME)\"" budget=$(BUDGET) seed=$(SEED) backend=$(BACKEND) \
 	  'hydra.run.dir="$(RUN_DIR)"' $(ARGS)
 	$(PY) -m analysis "$(RUN_DIR)" --out "$(RUN_DIR)/report"
 
-# The Table 2 comparison and learning curves from every run under runs/ but runs/tuning/ (or
-# RUNS=...). runs/tuning/ holds the experiments behind the budgets (docs/experiments.md): forks
-# and superseded budgets, which would otherwise stand in Table 2 for the budget they tested.
-RUNS   ?= $(filter-out runs/tuning,$(wildcard runs/*))
+# The Table 2 comparison and learning curves of the committed runs: runs/results/, the runs
+# behind report/ (runs/tuning/ holds the experiments behind the budgets, docs/experiments.md:
+# forks and superseded budgets, with their own report). Your own runs, which `make reproduce`
+# writes under runs/<budget>/: `make report RUNS=runs/local REPORT=runs/local/report`.
+RUNS   ?= runs/results
 REPORT ?= report
 report: install
 	$(PY) -m analysis $(RUNS) --out $(REPORT)

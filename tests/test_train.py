@@ -161,3 +161,30 @@ def test_existing_run_directory_is_never_overwritten(tmp_path):
     assert out.returncode == 2 and "nothing was changed" in out.stderr
     assert (d / runlog.PROGRESS_FILE).read_text() == "generation\n0\n"
     assert (d / ".hydra" / "config.yaml").read_text() == "precious: true\n"
+
+
+def test_make_reproduce_writes_where_no_committed_run_is_in_its_way():
+    """On a fresh clone `make reproduce` must train: its default run directory may hold no
+    committed run (a finished one would be "not retrained"), and the user's runs there stay out
+    of git. The project's own runs are committed under runs/results/."""
+    if subprocess.run(["git", "-C", ROOT, "rev-parse"], capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    makefile = (ROOT / "Makefile").read_text()
+    (default,) = [
+        line.split("?=", 1)[1].strip()
+        for line in makefile.splitlines()
+        if line.startswith("RUN_DIR ")
+    ]
+    for budget in sorted(p.stem for p in (ROOT / "conf" / "budget").glob("*.yaml")):
+        run_dir = (
+            default.replace("$(BUDGET)", budget)
+            .replace("$(GAME_SLUG)", "Pong")
+            .replace("$(SEED)", "0")
+        )
+        assert "$(" not in run_dir, run_dir
+        top = run_dir.split("/")[0] + "/" + run_dir.split("/")[1]
+        git = ["git", "-C", ROOT]
+        tracked = subprocess.run([*git, "ls-files", top], capture_output=True, text=True)
+        assert tracked.stdout == "", f"committed files under {top}: {tracked.stdout[:200]}"
+        ignored = subprocess.run([*git, "check-ignore", "-q", f"{run_dir}/progress.csv"])
+        assert ignored.returncode == 0, f"{run_dir} is not git-ignored"

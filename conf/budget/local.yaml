@@ -1,15 +1,14 @@
 # @package _global_
-# The default of `make reproduce`: one workstation (2+ cores), about 1 hour on 2 cores.
+# The default of `make reproduce`: one workstation (2+ cores), under 2 hours on 2 cores.
 # Everything the paper fixes is kept; the population, the episode cap and the frames are scaled
 # down. Measured on 2 cores, Pong (docs/experiments.md has every run, the losing ones too).
 budget:
   name: local
-  frames: 60000000        # about 62 minutes at the measured 14,000-17,000 frames/s. With the
-                          # reference's 5,000-step cap, 115M frames (2 hours) left 2 runs of 4
-                          # on a plateau near 0; with the 1,000-step cap below, seed 1 was past
-                          # it by 40M frames (+15.7 at 60M), seed 0 on one from 20M (-3.1): the
-                          # same one seed of two in half the time. More frames:
-                          # budget.frames=110000000 (2 hours) continues a run bit for bit.
+  frames: 100000000       # about 100 minutes at the measured 14,000-17,700 frames/s. Pong with
+                          # the 1,000-step cap below: seed 1 +15.7 at 60M frames, seed 0 -3.1 at
+                          # 60M (a plateau near -2 from 20M) and +8.1 at 100M (113 min). With the
+                          # reference's 5,000-step cap, 115M frames left 2 runs of 4 below +1.
+                          # A larger budget.frames continues a finished run bit for bit.
   generations: null
 es:
   population: 40          # 20 antithetic pairs: more updates per frame than the facts note's
