@@ -178,6 +178,16 @@ def _open_run_dir(
         if status.get("state") == "finished" and _budget_met(status, config["budget"]):
             log.info("%s: already finished at %s frames; not retrained", run_dir, status["frames"])
             return None
+        logged = _logged_generations(run_dir)
+        if resume is None and logged:
+            # Training from scratch would rewrite progress.csv from generation 0. This is a run
+            # copied without its checkpoints (they are never committed) or with all of them
+            # damaged: its log is all that is left of it.
+            raise runlog.RunDirError(
+                f"run directory {run_dir} has {logged} logged generations but no valid "
+                f"checkpoint in {run_dir / checkpoint.CHECKPOINT_DIR}; nothing was changed. "
+                "Restore its checkpoints to continue it, or choose another hydra.run.dir"
+            )
         _check_writable(run_dir, config, n_params)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         runlog.write_text(
@@ -212,6 +222,14 @@ def _outcome_recorded(run_dir: Path, status: dict[str, Any]) -> Iterator[None]:
         status["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
         runlog.write_json(run_dir / runlog.STATUS_FILE, status)
         raise
+
+
+def _logged_generations(run_dir: Path) -> int:
+    path = run_dir / runlog.PROGRESS_FILE
+    if not path.exists():
+        return 0
+    with path.open() as f:
+        return max(sum(1 for _ in f) - 1, 0)  # less the header
 
 
 def _budget_met(status: dict[str, Any], budget: dict[str, Any]) -> bool:

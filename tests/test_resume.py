@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -171,6 +172,20 @@ def test_resume_refuses_a_changed_config_and_names_the_keys(tmp_path, reference)
     out = run_cli(d, "budget.generations=3")
     assert out.returncode == 0 and "not retrained" in out.stdout + out.stderr
     assert shas(d) == shas(reference)[:3]
+
+
+def test_a_run_copied_without_its_checkpoints_is_never_restarted_over_its_log(tmp_path, reference):
+    """As a committed run arrives in a fresh clone: logs and config, no parameters."""
+    d = tmp_path / "run"
+    shutil.copytree(reference, d, ignore=shutil.ignore_patterns("checkpoints", "*.npy", "*.npz"))
+    before = (d / runlog.PROGRESS_FILE).read_text()
+    out = run_cli(d, "budget.generations=6")  # finished under this budget: nothing to do
+    assert out.returncode == 0 and "not retrained" in out.stdout + out.stderr
+    out = run_cli(d, "budget.generations=7")  # more: only a checkpoint could continue it
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "has 6 logged generations but no valid checkpoint" in out.stderr
+    assert (d / runlog.PROGRESS_FILE).read_text() == before
+    assert not (d / checkpoint.CHECKPOINT_DIR).exists()
 
 
 @pytest.mark.slow
