@@ -182,7 +182,7 @@ def test_make_reproduce_writes_where_no_committed_run_is_in_its_way():
             .replace("$(SEED)", "0")
         )
         assert "$(" not in run_dir, run_dir
-        top = run_dir.split("/")[0] + "/" + run_dir.split("/")[1]
+        top = "/".join(run_dir.split("/")[:2])  # runs/<budget>
         git = ["git", "-C", ROOT]
         tracked = subprocess.run([*git, "ls-files", top], capture_output=True, text=True)
         assert tracked.stdout == "", f"committed files under {top}: {tracked.stdout[:200]}"
