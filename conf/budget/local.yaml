@@ -18,5 +18,7 @@ es:
     initial: 1000         # agent steps (4,000 frames), not the reference's 5,000: Pong's score is
                           # a sum over points, so a cut game still ranks the pair, and on the
                           # plateau (2,600-step games) it buys 2.6x the directions per frame.
-                          # Measured on Pong only; the per-generation theta evaluation is cut
-                          # too. Games whose points come late want es.episode_cap.initial=5000.
+                          # Measured on Pong, and on Boxing to 29M frames (+19.0;
+                          # 4.8 at 10M and 2.8 at 20M with 5,000). The per-generation theta evaluation
+                          # is cut too. Games whose points come late (untested) may want
+                          # es.episode_cap.initial=5000.

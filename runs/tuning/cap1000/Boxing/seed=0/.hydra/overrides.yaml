@@ -1,0 +1,5 @@
+- game="Boxing"
+- budget=local
+- seed=0
+- backend=pool
+- budget.name=cap1000
