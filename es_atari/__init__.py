@@ -1,20 +1,29 @@
 """es-atari: evolution strategies on Atari (Salimans et al. 2017, arXiv:1703.03864).
 
 Layers, one module each (follow one generation through them in this order):
-    games.py       paper game names <-> ALE ids
-    atari.py       the emulator and Mnih-style preprocessing
+    train.py       the driver's loop, Algorithm 2 top to bottom: ask, evaluate, tell, log
+    strategy.py    the ES core (numpy only): ask / tell, ranks, gradient, Adam, episode cap
+    backends/      serial and process-pool transports: tasks out, scalars back, never theta
+    replica.py     one replica of Algorithm 2: its theta and optimizer state, env and policy
+    rollout.py     the one episode loop, and the random play behind the VBN batch
     policy.py      the A3C FF network with virtual batch norm; flat float32 theta in and out
     kernels.py     the per-step forward, incremental, in numba
+    atari.py       the emulator and Mnih-style preprocessing; the no-op draw
     noise.py       the shared Gaussian noise table
-    strategy.py    the ES core (numpy only): ask / tell, ranks, gradient, Adam
-    replica.py     one replica of Algorithm 2: theta, optimizer state, env, rollouts
-    backends/      serial and process-pool transports; they move scalars only
-    train.py       the generation loop: thin glue
-    runlog.py      the run directory files and the progress.csv schema
+    streams.py     every random stream of a run, by purpose
+    threads.py     one thread per process
+    rundir.py      the run directory's lifecycle: new, resumed, refused; status; signals
+    runlog.py      the run directory's files and the progress.csv schema
     checkpoint.py  checkpoints and what a resume may change
+    config.py      the config schema, its validation, and old run configs migrated on load
+    games.py       paper game names <-> ALE ids
     evaluate.py    the Table 2 evaluation (python -m es_atari.evaluate)
     sweep.py       a sweep's jobs and their state (python -m es_atari.sweep)
     bench.py       the throughput benchmark (python -m es_atari.bench)
 """
+
+from es_atari.threads import default_single_threaded
+
+default_single_threaded()  # before numpy loads, in every process that imports the package
 
 __version__ = "0.1.0"

@@ -2,25 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
+import shutil
+import sys
+from pathlib import Path
 
-# One BLAS/OpenMP thread per process, set before numpy or torch load: workers are processes,
-# and identical thread counts keep every replica's arithmetic identical.
-for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
 
-import contextlib  # noqa: E402
-import re  # noqa: E402
-import shutil  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import hydra  # noqa: E402
-from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-
-from es_atari.config import ConfigError, register_configs  # noqa: E402
-from es_atari.runlog import RunDirError, is_run_dir  # noqa: E402
+from es_atari.config import ConfigError, register_configs
+from es_atari.runlog import RunDirError, is_run_dir
 
 
 def _slug(name: object) -> str:
@@ -54,10 +48,13 @@ def main(cfg: DictConfig) -> None:
     fresh = not is_run_dir(run_dir)
     files = {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True), **_hydra_files()}
     from es_atari.evaluate import EvaluationError
-    from es_atari.train import Interrupted
+    from es_atari.rundir import Interrupted, TrainingStopped
 
     try:
         train(cfg, run_dir, files)
+    except TrainingStopped as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(1)
     except Interrupted as e:
         print(str(e), file=sys.stderr)
         sys.exit(128 + e.signum)

@@ -1,6 +1,8 @@
 """The Atari environment: ALE plus the Mnih et al. (2015, 2016) preprocessing, done by hand.
 
-What one agent step is (es-atari-facts.md, "Atari preprocessing"):
+What one agent step is (Mnih et al. 2015, "Human-level control through deep reinforcement
+learning", Methods, "Preprocessing"; the paper, §4: "the same preprocessing ... used by Mnih et
+al. [2016]"):
   * the ROM is loaded through gymnasium with frameskip=1, sticky actions 0 and the minimal action
     set; nothing else from gymnasium runs per step (``ALE/<Game>-v5`` defaults to a frame skip of 4
     and sticky actions 0.25: both are switched off here, and we skip frames ourselves);
@@ -32,6 +34,14 @@ gym.register_envs(ale_py)
 
 NOOP = ale_py.Action.NOOP
 FIRE = ale_py.Action.FIRE
+
+
+def noop_counts(rng: np.random.Generator, count: int, noop_max: int) -> np.ndarray:
+    """`count` no-op counts for episode starts, each uniform in 1..noop_max (0 if noop_max is 0):
+    the one no-op draw of every episode the project plays."""
+    if noop_max <= 0:
+        return np.zeros(count, dtype=np.int64)
+    return rng.integers(1, noop_max + 1, size=count)
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,9 @@ per core), printed as a table and written as JSON:
                  counted as progress.csv counts them, over steady generations (the first is
                  skipped: it includes the kernels' compilation on a cold cache);
   ratios         training / ceiling at the same process count, and N workers / 1 worker;
-  update cost    one ES update at the paper's population (5,000 episodes, the full network, the
-                 250M noise table), against the wall time of a generation at that population
-                 estimated from the measured frames per episode and training throughput;
+  update cost    one ES update at the `paper` budget's population (5,000 episodes, the full
+                 network, its 250M noise table), against the wall time of a generation at that
+                 population estimated from the measured frames per episode and training throughput;
   memory         peak total RSS and PSS of the training process tree, and the noise table's
                  mapping in each worker: resident in each, but counted once in PSS (one copy).
 
@@ -25,71 +25,110 @@ VBN per episode, the rest), from the costs measured above.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
-import multiprocessing as mp
 import os
 import platform
-import re
 import sys
 import tempfile
-import threading
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
-for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
+import numpy as np
+import pandas as pd
 
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import psutil  # noqa: E402
+from es_atari import runlog
+from es_atari.config import Config
+from es_atari.procmem import TreeSampler
 
-
-def _ceiling_worker(args) -> tuple[int, float]:
-    ale_id, seconds, seed = args
-    import cv2
-
-    from es_atari.atari import AtariEnv, Preprocessing
-
-    cv2.setNumThreads(1)
-    env = AtariEnv(ale_id, Preprocessing(), seed=seed)
-    rng = np.random.default_rng(seed)
-    env.reset(int(rng.integers(1, 31)))
-    frames, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        for _ in range(100):
-            _, _, done = env.step(int(rng.integers(env.n_actions)))
-            if done:
-                frames += env.episode_frames
-                env.reset(int(rng.integers(1, 31)))
-    elapsed = time.perf_counter() - start
-    return frames + env.episode_frames, elapsed
+CONF = Path(__file__).resolve().parents[1] / "conf"
+# The paper's throughput (Salimans et al. 2017, §4.2): 1 billion frames of one Atari game in
+# about one hour on 720 CPUs.
+PAPER_FRAMES_PER_CPU_S = 1e9 / (720 * 3600)
 
 
-def measure_ceiling(ale_id: str, processes: int, seconds: float) -> dict[str, float]:
-    with mp.get_context("spawn").Pool(processes) as pool:
-        one = pool.map(_ceiling_worker, [(ale_id, seconds, 0)])[0]
-        many = pool.map(_ceiling_worker, [(ale_id, seconds, i) for i in range(processes)])
+def compose(*overrides: str) -> tuple[Any, Config]:
+    """The benchmark's config, composed by Hydra like a run's: (DictConfig, typed Config)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    import es_atari.__main__  # noqa: F401  (registers the config schema and resolvers)
+
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
+        cfg = hydra_compose(config_name="config", overrides=list(overrides))
+    return cfg, OmegaConf.to_object(cfg)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class CeilingTask:
+    seconds: float
+    seed: int
+
+
+class CeilingWorker:
+    """The bare emulator with the project's preprocessing, playing random actions."""
+
+    def __init__(self, config: Config, ale_id: str) -> None:
+        from es_atari.replica import make_env
+
+        self.env, self.noop_max = make_env(config, ale_id), config.env.noop_max
+
+    def run(self, task: CeilingTask) -> tuple[int, float]:
+        from es_atari.atari import noop_counts
+
+        env, rng = self.env, np.random.default_rng(task.seed)
+        env.reset(int(noop_counts(rng, 1, self.noop_max)[0]))
+        frames, start = 0, time.perf_counter()
+        while time.perf_counter() - start < task.seconds:
+            for _ in range(100):
+                _, _, done = env.step(int(rng.integers(env.n_actions)))
+                if done:
+                    frames += env.episode_frames
+                    env.reset(int(noop_counts(rng, 1, self.noop_max)[0]))
+        return frames + env.episode_frames, time.perf_counter() - start
+
+
+def measure_ceiling(
+    config: Config, ale_id: str, processes: int, seconds: float
+) -> dict[str, float]:
+    from es_atari.backends import make_backend
+
+    factory = functools.partial(CeilingWorker, config, ale_id)
+    backend = make_backend("pool", factory, processes)
+    try:
+        one = backend.map([CeilingTask(seconds, 0)])[0]
+        many = backend.map([CeilingTask(seconds, i) for i in range(processes)])
+    finally:
+        backend.close()
     return {
         "frames_per_s_1": one[0] / one[1],
         f"frames_per_s_{processes}": sum(f / t for f, t in many),
     }
 
 
-def measure_policy(ale_id: str, steps: int) -> dict[str, float]:
-    import torch
-
-    from es_atari.atari import AtariEnv, Preprocessing
-    from es_atari.policy import AtariPolicy
+def measure_policy(config: Config, ale_id: str, steps: int) -> dict[str, float]:
+    from es_atari.replica import freeze, make_env, make_policy
     from es_atari.rollout import collect_reference_batch
+    from es_atari.threads import pin_threads
 
-    torch.set_num_threads(1)
-    env = AtariEnv(ale_id, Preprocessing())
-    batch, _ = collect_reference_batch(env, 128, 0.05, np.random.default_rng(0), 30)
-    policy = AtariPolicy(env.n_actions)
+    pin_threads()
+    env, pol = make_env(config, ale_id), config.policy
+    batch, _ = collect_reference_batch(
+        env,
+        pol.reference_batch_size,
+        pol.reference_keep_prob,
+        np.random.default_rng(0),
+        config.env.noop_max,
+    )
+    policy = make_policy(config, env.n_actions)
     policy.set_reference_batch(batch)
     rng = np.random.default_rng(0)
-    theta = policy.init_theta(0) + 0.02 * rng.standard_normal(policy.num_params).astype(np.float32)
-    frozen = policy.freeze(theta)  # compiles (or loads) the numba kernels
+    noise = rng.standard_normal(policy.num_params).astype(np.float32)
+    theta = policy.init_theta(0) + np.float32(config.es.sigma) * noise
+    frozen = freeze(policy, theta, config)  # compiles (or loads) the numba kernels
     obs, trajectory = env.reset(3), []
     while len(trajectory) < steps:
         obs, _, done = env.step(frozen.act(obs))  # the policy's own play, as in training
@@ -98,7 +137,7 @@ def measure_policy(ale_id: str, steps: int) -> dict[str, float]:
             obs = env.reset(3)
     out: dict[str, float] = {}
     for name, forward in (("numba_us", "numba"), ("torch_folded_us", "torch")):
-        frozen = policy.freeze(theta, forward)
+        frozen = policy.freeze(theta, forward, pol.refresh_every)
         start = time.perf_counter()
         for o in trajectory:
             frozen.act(o)
@@ -111,108 +150,29 @@ def measure_policy(ale_id: str, steps: int) -> dict[str, float]:
     out["torch_unfolded_us"] = (time.perf_counter() - start) / len(sample) * 1e6
     start = time.perf_counter()
     for _ in range(10):
-        policy.freeze(theta)
+        freeze(policy, theta, config)
     out["freeze_ms"] = (time.perf_counter() - start) / 10 * 1e3
     out["n_params"] = policy.num_params
     return out
 
 
-class TreeSampler(threading.Thread):
-    """Samples RSS and PSS of this process and its children; keeps the peaks.
-
-    Reading a process's smaps walks its page tables (milliseconds with the noise table mapped),
-    so memory is sampled every 2 s and the noise mapping every 10 s: about 0.5% of a core, not
-    enough to disturb the throughput being measured.
-    """
-
-    def __init__(self, noise_file: str, interval: float = 2.0, map_every: int = 5) -> None:
-        super().__init__(daemon=True)
-        self.noise_file, self.interval, self.map_every = noise_file, interval, map_every
-        self.peak_rss = self.peak_pss = 0
-        self.noise_maps: list[dict[str, int]] = []
-        self._halt = threading.Event()
-
-    def run(self) -> None:
-        tick = 0
-        while not self._halt.wait(self.interval):
-            procs = [psutil.Process(), *psutil.Process().children(recursive=True)]
-            rss = pss = 0
-            maps = []
-            for p in procs:
-                try:
-                    info = p.memory_full_info()
-                    rss += info.rss
-                    pss += info.pss
-                    if tick % self.map_every == 0:
-                        m = _mapping(p.pid, self.noise_file)
-                        if m:
-                            maps.append(m)
-                except (psutil.NoSuchProcess, psutil.AccessDenied):
-                    continue
-            tick += 1
-            self.peak_rss, self.peak_pss = max(self.peak_rss, rss), max(self.peak_pss, pss)
-            if sum(m["rss"] for m in maps) > sum(m["rss"] for m in self.noise_maps):
-                self.noise_maps = maps
-
-    def stop(self) -> None:
-        self._halt.set()
-        self.join()
-
-
-_MAPPING_HEADER = re.compile(r"^[0-9a-f]+-[0-9a-f]+ ")
-
-
-def _mapping(pid: int, path: str) -> dict[str, int] | None:
-    """Resident and proportional size of `path`'s mapping in process `pid` (/proc smaps)."""
-    try:
-        lines = Path(f"/proc/{pid}/smaps").read_text().splitlines()
-    except OSError:
-        return None
-    found, out = False, {"pid": pid, "rss": 0, "pss": 0}
-    for line in lines:
-        if _MAPPING_HEADER.match(line):  # "start-end perms offset dev inode path"
-            found = line.rstrip().endswith(path)
-        elif found and line.startswith("Rss:"):
-            out["rss"] += int(line.split()[1]) * 1024
-        elif found and line.startswith("Pss:"):
-            out["pss"] += int(line.split()[1]) * 1024
-    return out if out["rss"] else None
-
-
 def measure_training(
-    game: str,
-    seed: int,
-    workers: int,
-    generations: int,
-    population: int,
-    run_root: Path,
-    noise_file: str,
-) -> dict[str, float]:
-    from hydra import compose, initialize_config_dir
-
-    import es_atari.__main__  # noqa: F401  (registers the config schema and resolvers)
+    base: tuple[str, ...], workers: int, generations: int, run_root: Path, noise_file: str
+) -> dict[str, Any]:
     from es_atari.train import train
 
-    conf = Path(__file__).resolve().parents[1] / "conf"
-    overrides = [
-        f"game={game}",
-        f"seed={seed}",
-        "budget=local",
-        "backend=pool",
-        f"backend.workers={workers}",
-        f"budget.generations={generations}",
-        f"es.population={population}",
-    ]
-    with initialize_config_dir(version_base="1.3", config_dir=str(conf)):
-        cfg = compose(config_name="config", overrides=overrides)
+    cfg, _ = compose(
+        *base, "backend=pool", f"backend.workers={workers}", f"budget.generations={generations}"
+    )
     sampler = TreeSampler(noise_file)
     sampler.start()
     run_dir = train(cfg, run_root / f"workers{workers}")
     sampler.stop()
-    df = pd.read_csv(run_dir / "progress.csv")
+    df = pd.read_csv(run_dir / runlog.PROGRESS_FILE)
     steady = df.iloc[1:]  # generation 0 includes compiling the kernels on a cold cache
     frames = df["frames"].diff().fillna(df["frames"]).iloc[steady.index]
     steps = df["steps"].diff().fillna(df["steps"]).iloc[steady.index]
+    episodes = df["episodes"].diff().fillna(df["episodes"]).iloc[steady.index]
     seconds = steady["generation_s"].sum()
     return {
         "frames_per_s": float(frames.sum() / seconds),
@@ -220,9 +180,9 @@ def measure_training(
         "generations_measured": len(steady),
         "frames_measured": int(frames.sum()),
         "steps_measured": int(steps.sum()),
-        "episodes_measured": int(population * len(steady)),
+        "episodes_measured": int(episodes.sum()),
         "seconds_measured": float(seconds),
-        "frames_per_episode": float(frames.sum() / (population * len(steady))),
+        "frames_per_episode": float(frames.sum() / episodes.sum()),
         "busy_frac": float(steady["busy_frac"].mean()),
         "bytes_per_worker": float(steady["bytes_per_worker"].mean()),
         "peak_rss_bytes": sampler.peak_rss,
@@ -232,18 +192,21 @@ def measure_training(
     }
 
 
-def measure_update(cache_dir: str, n_params: int, population: int, reps: int) -> dict[str, float]:
+def measure_update(config: Config, n_params: int, population: int, reps: int) -> dict[str, Any]:
+    """One ES update (strategy.tell) at `population`, on the config's noise table."""
     from es_atari import strategy
+    from es_atari.config import es_params
     from es_atari.noise import NoiseTable
 
-    table = NoiseTable.open(cache_dir, 250_000_000, 123)
-    params = strategy.ESParams(population, 0.02, 0.01, 0.9, 0.999, 1e-8, 0.005, "average", 0)
+    noise = config.es.noise
+    table = NoiseTable.open(noise.cache_dir, noise.size, noise.seed)
+    params = replace(es_params(config), population=population)
     rng = np.random.default_rng(0)
     state = strategy.init_state(rng.standard_normal(n_params).astype(np.float32) * 0.05)
     returns = rng.normal(-20, 1, size=(population // 2, 2)).round()
     times = []
     for _ in range(reps):
-        indices = strategy.ask(state, params, table.size, n_params)
+        indices = strategy.ask(params, state.generation, table.size, n_params)
         start = time.perf_counter()
         state, _ = strategy.tell(state, params, table, indices, returns)
         times.append(time.perf_counter() - start)
@@ -252,62 +215,67 @@ def measure_update(cache_dir: str, n_params: int, population: int, reps: int) ->
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--game", default="Pong")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--game", default="Pong", help="shorthand for the override game=...")
     parser.add_argument("--workers", type=int, default=None, help="default: one per core")
     parser.add_argument(
         "--generations", type=int, default=6, help="training generations per run (first skipped)"
     )
-    parser.add_argument("--population", type=int, default=60)
     parser.add_argument("--ceiling-seconds", type=float, default=10.0)
     parser.add_argument("--policy-steps", type=int, default=2000)
     parser.add_argument("--out", default=None, help="JSON path (default: runs/bench/<game>.json)")
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        help="Hydra overrides of the training runs' config (default: budget=local seed=0), "
+        "e.g. es.population=60",
+    )
     args = parser.parse_args(argv)
 
-    from es_atari.config import default_workers
-    from es_atari.games import UnknownGameError, resolve_game
-    from es_atari.noise import ensure_table
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
 
+    from es_atari.config import ConfigError, default_workers, validate
+    from es_atari.noise import ensure_table, table_path
+
+    base = ("budget=local", "seed=0", f"game={args.game}", *args.overrides)
     try:
-        game = resolve_game(args.game)
-    except UnknownGameError as e:
-        print(f"error: {e}", file=sys.stderr)
+        _, config = compose(*base)
+        game = validate(config)
+        _, paper = compose(*base, "budget=paper")
+    except (ConfigError, HydraException, OmegaConfBaseException) as e:
+        print(f"error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
     workers = args.workers or default_workers()
-    if workers < 1 or args.generations < 2 or args.population < 2 or args.population % 2:
-        print(
-            "error: --workers >= 1, --generations >= 2 and an even --population >= 2 are required",
-            file=sys.stderr,
-        )
+    if workers < 1 or args.generations < 2:
+        print("error: --workers >= 1 and --generations >= 2 are required", file=sys.stderr)
         return 2
     out_path = Path(args.out or f"runs/bench/{game.slug}.json")
-    cache = os.environ.get("ES_ATARI_CACHE", str(Path("~/.cache/es_atari").expanduser()))
-    noise_file = str(ensure_table(cache, 250_000_000, 123))
+    noise = config.es.noise
+    noise_file = str(ensure_table(noise.cache_dir, noise.size, noise.seed))
+    population = config.es.population
 
     def say(msg: str) -> None:
         print(f"[bench] {msg}", flush=True)
 
-    say(f"{game.name}, seed {args.seed}, {workers} process(es); ceiling ...")
-    ceiling = measure_ceiling(game.ale_id, workers, args.ceiling_seconds)
+    say(f"{game.name}, seed {config.seed}, {workers} process(es); ceiling ...")
+    ceiling = measure_ceiling(config, game.ale_id, workers, args.ceiling_seconds)
     say("policy cost ...")
-    policy = measure_policy(game.ale_id, args.policy_steps)
+    policy = measure_policy(config, game.ale_id, args.policy_steps)
     training = {}
     with tempfile.TemporaryDirectory(prefix="es-bench-") as tmp:
         for n in sorted({1, workers}):
-            say(
-                f"training with {n} worker(s), {args.generations} generations of "
-                f"{args.population} ..."
-            )
-            training[n] = measure_training(
-                game.name, args.seed, n, args.generations, args.population, Path(tmp), noise_file
-            )
-    say("update at the paper's population ...")
-    update = measure_update(cache, policy["n_params"], 5000, reps=3)
+            say(f"training with {n} worker(s), {args.generations} generations of {population} ...")
+            training[n] = measure_training(base, n, args.generations, Path(tmp), noise_file)
+    paper_population = paper.es.population
+    say(f"update at the paper's population ({paper_population:,} episodes) ...")
+    paper_noise = paper.es.noise
+    ensure_table(paper_noise.cache_dir, paper_noise.size, paper_noise.seed)
+    update = measure_update(paper, policy["n_params"], paper_population, reps=3)
 
     t1, tn = training[1], training[workers]
     c1, cn = ceiling["frames_per_s_1"], ceiling[f"frames_per_s_{workers}"]
     episode_frames = tn["frames_per_episode"]
-    paper_generation_s = 5000 * episode_frames / tn["frames_per_s"] + update["update_s"]
+    paper_generation_s = paper_population * episode_frames / tn["frames_per_s"] + update["update_s"]
     frame_us = 1e6 / c1  # one emulated, preprocessed frame in one process
     steps_per_episode = tn["steps_measured"] / tn["episodes_measured"]
     worker_s = workers * tn["seconds_measured"]
@@ -320,7 +288,9 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "game": game.name,
         "ale_id": game.ale_id,
-        "seed": args.seed,
+        "seed": config.seed,
+        "overrides": list(base),
+        "population": population,
         "workers": workers,
         "cpu": platform.processor() or platform.machine(),
         "cores": os.cpu_count(),
@@ -331,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
             "training_over_ceiling_1": t1["frames_per_s"] / c1,
             f"training_over_ceiling_{workers}": tn["frames_per_s"] / cn,
             "scaling": tn["frames_per_s"] / t1["frames_per_s"],
-            "per_core_over_paper": tn["frames_per_s"] / workers / 390.0,
+            "per_core_over_paper": tn["frames_per_s"] / workers / PAPER_FRAMES_PER_CPU_S,
         },
         "update": {
             **update,
@@ -340,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "accounting_of_worker_time": accounting,
         "steps_per_episode": steps_per_episode,
-        "noise_table_file": noise_file,
+        "noise_table_file": str(table_path(noise.cache_dir, noise.size, noise.seed)),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -362,10 +332,16 @@ def main(argv: list[str] | None = None) -> int:
             f"{result['ratios'][f'training_over_ceiling_{workers}']:.3f}",
         ),
         (f"scaling {workers} workers / 1", f"{result['ratios']['scaling']:.2f}x"),
-        ("per core / paper's 390 frames/s/CPU", f"{result['ratios']['per_core_over_paper']:.1f}x"),
+        (
+            f"per core / paper's {PAPER_FRAMES_PER_CPU_S:.0f} frames/s/CPU",
+            f"{result['ratios']['per_core_over_paper']:.1f}x",
+        ),
         ("worker busy fraction", f"{tn['busy_frac']:.3f}"),
-        ("ES update, 5,000 episodes (s)", f"{update['update_s']:.2f}"),
-        ("  / generation at 5,000 episodes", f"{result['update']['fraction_of_generation']:.4f}"),
+        (f"ES update, {paper_population:,} episodes (s)", f"{update['update_s']:.2f}"),
+        (
+            f"  / generation at {paper_population:,} episodes",
+            f"{result['update']['fraction_of_generation']:.4f}",
+        ),
         (
             "peak RSS / PSS of the run (MB)",
             f"{tn['peak_rss_bytes'] / 2**20:,.0f} / {tn['peak_pss_bytes'] / 2**20:,.0f}",

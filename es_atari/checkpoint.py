@@ -28,18 +28,15 @@ from typing import Any
 import numpy as np
 
 from es_atari import runlog
+from es_atari.config import migrate_saved_config
 from es_atari.strategy import AdamState, ESState
 
 log = logging.getLogger("es_atari")
 
-CHECKPOINT_DIR = "checkpoints"
 FORMAT = 1
 
 # Config keys that do not change a run's results: a resume may change them freely.
 RESULT_NEUTRAL = ("backend", "budget", "checkpoint", "evaluate", "resume", "es.noise.cache_dir")
-# Result-changing keys added after runs were already made, with the value those older runs used
-# implicitly: an old run directory without the key is the same run as a new config with it.
-KEYS_ADDED_LATER = {"es.pair_starts": "independent"}
 
 
 @dataclass
@@ -54,7 +51,7 @@ class DriverState:
 
 
 def _paths(run_dir: Path, generation: int) -> tuple[Path, Path]:
-    base = Path(run_dir) / CHECKPOINT_DIR / f"ckpt-{generation:06d}"
+    base = Path(run_dir) / runlog.CHECKPOINT_DIR / f"ckpt-{generation:06d}"
     return base.with_suffix(".npz"), base.with_suffix(".json")
 
 
@@ -117,7 +114,7 @@ def write_manifest(
 
 
 def checkpoints(run_dir: Path) -> list[int]:
-    folder = Path(run_dir) / CHECKPOINT_DIR
+    folder = Path(run_dir) / runlog.CHECKPOINT_DIR
     gens = []
     for p in folder.glob("ckpt-*.json"):
         try:
@@ -170,8 +167,9 @@ def _neutral(key: str) -> bool:
 
 
 def result_config(config: dict[str, Any]) -> dict[str, Any]:
-    """The flattened config keys that determine a run's results."""
-    flat = {**KEYS_ADDED_LATER, **_flatten(config)}
+    """The flattened config keys that determine a run's results (an older run's config is
+    migrated first: a key added since, at the value it implied, is the same run)."""
+    flat = _flatten(migrate_saved_config(config))
     return {k: v for k, v in flat.items() if not _neutral(k)}
 
 

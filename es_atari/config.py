@@ -1,22 +1,27 @@
 """The configuration schema (Hydra structured configs) and the one place values are checked.
 
 The dataclasses give every group a schema, so Hydra itself refuses a misspelt key or a value of
-the wrong type. The values, each with its source, live in conf/. `validate` checks ranges and
-cross-field rules once, before any work, and raises ConfigError with a one-line message naming
-the bad value and the valid choices.
+the wrong type; the rest of the package is handed a `Config` instance, never a dict. The values,
+each with its source, live in conf/. `validate` checks ranges, finiteness and cross-field rules
+once, before any work, and raises ConfigError with a one-line message naming the bad value and
+the valid choices. `migrate_saved_config` reads the config an older run directory saved.
 """
 
 from __future__ import annotations
 
+import copy
+import math
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
 from es_atari.games import Game, UnknownGameError, resolve_game
 from es_atari.policy import FORWARDS, PADDINGS
-from es_atari.strategy import EPISODE_CAP_MODES, RANK_TIES
+from es_atari.strategy import EPISODE_CAP_MODES, RANK_TIES, ESParams
 
 # How a generation's episodes start (the training loop's choice, not the ES core's): a no-op
 # draw per member, or one per antithetic pair.
@@ -92,7 +97,6 @@ class BudgetConfig:
 class BackendConfig:
     name: str = MISSING
     workers: int | None = None  # pool: None means one worker per core
-    address: str | None = None  # ray (later): cluster address
 
 
 @dataclass
@@ -142,6 +146,62 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+def es_params(config: Config) -> ESParams:
+    """The ES core's parameters, from the config: the one place they are assembled."""
+    es = config.es
+    return ESParams(
+        population=es.population,
+        sigma=es.sigma,
+        learning_rate=es.learning_rate,
+        beta1=es.beta1,
+        beta2=es.beta2,
+        adam_epsilon=es.adam_epsilon,
+        l2=es.l2,
+        rank_ties=es.rank_ties,
+        seed=config.seed,
+    )
+
+
+# How the schema changed since run directories were first written, so that an old run's saved
+# config still loads, compares and resumes (it is migrated on load, never refused for its age):
+# result-changing keys added later, with the value those older runs used implicitly, and keys
+# removed since.
+KEYS_ADDED_LATER: dict[str, Any] = {"es.pair_starts": "independent"}
+KEYS_REMOVED = ("backend.address",)
+DEFAULTS_FILE = Path(__file__).resolve().parents[1] / "conf" / "config.yaml"
+
+
+def migrate_saved_config(saved: Any) -> dict[str, Any]:
+    """An older run directory's saved config in today's shape (a new dict)."""
+    out: dict[str, Any] = copy.deepcopy(saved)
+    for dotted, value in KEYS_ADDED_LATER.items():
+        *parents, leaf = dotted.split(".")
+        node = out
+        for key in parents:
+            node = node.setdefault(key, {})
+        node.setdefault(leaf, value)
+    for dotted in KEYS_REMOVED:
+        *parents, leaf = dotted.split(".")
+        node = out
+        for key in parents:
+            node = node.get(key, {})
+        node.pop(leaf, None)
+    # Groups that change no result and that the earliest runs predate (the evaluation, the
+    # checkpoints, resume): today's defaults.
+    defaults: dict[str, Any] = OmegaConf.to_container(OmegaConf.load(DEFAULTS_FILE))  # type: ignore[assignment]
+    for group in ("evaluate", "checkpoint", "resume"):
+        out.setdefault(group, defaults[group])
+    return out
+
+
+def load_run_config(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """The typed config a run directory saved (migrated), with dotted overrides applied."""
+    saved = OmegaConf.to_container(OmegaConf.load(Path(run_dir) / ".hydra" / "config.yaml"))
+    schema = OmegaConf.structured(Config)
+    merged = OmegaConf.merge(schema, migrate_saved_config(saved), OmegaConf.from_dotlist(overrides))
+    return OmegaConf.to_object(merged)  # type: ignore[return-value]
+
+
 def validate(cfg: Config) -> Game:
     """Check every range and cross-field rule; return the resolved game."""
     try:
@@ -153,27 +213,37 @@ def validate(cfg: Config) -> Game:
         if not ok:
             raise ConfigError(f"{key}={value!r} is invalid; valid: {valid}")
 
+    def integer(key: str, value: object, low: int, high: int | None = None) -> None:
+        valid = f"an integer >= {low}" if high is None else f"an integer in {low}..{high}"
+        ok = isinstance(value, int) and not isinstance(value, bool) and value >= low
+        need(ok and (high is None or value <= high), key, value, valid)  # type: ignore[operator]
+
+    def number(key: str, value: float, valid: str, ok: bool) -> None:
+        """A finite float: NaN and infinity pass every comparison check unnoticed otherwise."""
+        need(math.isfinite(value) and ok, key, value, f"a finite number, {valid}")
+
     es, env, pol = cfg.es, cfg.env, cfg.policy
+    integer("seed", cfg.seed, 0)
     need(
         es.population > 0 and es.population % 2 == 0,
         "es.population",
         es.population,
         "a positive even number (episodes per generation, in antithetic pairs)",
     )
-    need(es.sigma > 0, "es.sigma", es.sigma, "a number > 0")
-    need(es.learning_rate > 0, "es.learning_rate", es.learning_rate, "a number > 0")
-    need(0 <= es.beta1 < 1, "es.beta1", es.beta1, "0 <= beta1 < 1")
-    need(0 <= es.beta2 < 1, "es.beta2", es.beta2, "0 <= beta2 < 1")
-    need(es.adam_epsilon > 0, "es.adam_epsilon", es.adam_epsilon, "a number > 0")
-    need(es.l2 >= 0, "es.l2", es.l2, "a number >= 0")
+    number("es.sigma", es.sigma, "> 0", es.sigma > 0)
+    number("es.learning_rate", es.learning_rate, "> 0", es.learning_rate > 0)
+    number("es.beta1", es.beta1, "0 <= beta1 < 1", 0 <= es.beta1 < 1)
+    number("es.beta2", es.beta2, "0 <= beta2 < 1", 0 <= es.beta2 < 1)
+    number("es.adam_epsilon", es.adam_epsilon, "> 0", es.adam_epsilon > 0)
+    number("es.l2", es.l2, ">= 0", es.l2 >= 0)
     need(es.rank_ties in RANK_TIES, "es.rank_ties", es.rank_ties, ", ".join(RANK_TIES))
     need(es.pair_starts in PAIR_STARTS, "es.pair_starts", es.pair_starts, ", ".join(PAIR_STARTS))
-    need(es.eval_episodes >= 0, "es.eval_episodes", es.eval_episodes, "an integer >= 0")
+    integer("es.eval_episodes", es.eval_episodes, 0)
     cap = es.episode_cap
     need(
         cap.mode in EPISODE_CAP_MODES, "es.episode_cap.mode", cap.mode, ", ".join(EPISODE_CAP_MODES)
     )
-    need(cap.minimum >= 1, "es.episode_cap.minimum", cap.minimum, "an integer >= 1")
+    integer("es.episode_cap.minimum", cap.minimum, 1)
     need(
         cap.maximum >= cap.minimum,
         "es.episode_cap.maximum",
@@ -186,17 +256,13 @@ def validate(cfg: Config) -> Game:
         cap.initial,
         f"between minimum ({cap.minimum}) and maximum ({cap.maximum})",
     )
-    need(cap.ratio > 0, "es.episode_cap.ratio", cap.ratio, "a number > 0")
-    need(es.noise.size > 0, "es.noise.size", es.noise.size, "a positive integer")
-    need(env.frame_skip >= 1, "env.frame_skip", env.frame_skip, "an integer >= 1")
-    need(env.noop_max >= 0, "env.noop_max", env.noop_max, "an integer >= 0")
-    need(env.frame_stack >= 1, "env.frame_stack", env.frame_stack, "an integer >= 1")
-    need(
-        env.max_episode_frames >= 1,
-        "env.max_episode_frames",
-        env.max_episode_frames,
-        "an integer >= 1",
-    )
+    number("es.episode_cap.ratio", cap.ratio, "> 0", cap.ratio > 0)
+    integer("es.noise.size", es.noise.size, 1)
+    integer("es.noise.seed", es.noise.seed, 0, 2**32 - 1)  # numpy RandomState's seed range
+    integer("env.frame_skip", env.frame_skip, 1)
+    integer("env.noop_max", env.noop_max, 0)
+    integer("env.frame_stack", env.frame_stack, 1)
+    integer("env.max_episode_frames", env.max_episode_frames, 1)
     need(
         env.repeat_action_probability == 0.0,
         "env.repeat_action_probability",
@@ -209,21 +275,12 @@ def validate(cfg: Config) -> Game:
     need(pol.name == "a3c_ff", "policy.name", pol.name, "a3c_ff")
     need(pol.padding in PADDINGS, "policy.padding", pol.padding, ", ".join(PADDINGS))
     need(pol.forward in FORWARDS, "policy.forward", pol.forward, ", ".join(FORWARDS))
-    need(pol.refresh_every >= 1, "policy.refresh_every", pol.refresh_every, "an integer >= 1")
-    need(pol.vbn_epsilon > 0, "policy.vbn_epsilon", pol.vbn_epsilon, "a number > 0")
-    need(
-        pol.reference_batch_size >= 2,
-        "policy.reference_batch_size",
-        pol.reference_batch_size,
-        "an integer >= 2",
-    )
-    need(
-        0 < pol.reference_keep_prob <= 1,
-        "policy.reference_keep_prob",
-        pol.reference_keep_prob,
-        "0 < p <= 1",
-    )
-    need(cfg.budget.frames > 0, "budget.frames", cfg.budget.frames, "a positive integer")
+    integer("policy.refresh_every", pol.refresh_every, 1)
+    number("policy.vbn_epsilon", pol.vbn_epsilon, "> 0", pol.vbn_epsilon > 0)
+    integer("policy.reference_batch_size", pol.reference_batch_size, 2)
+    keep = pol.reference_keep_prob
+    number("policy.reference_keep_prob", keep, "0 < p <= 1", 0 < keep <= 1)
+    integer("budget.frames", cfg.budget.frames, 1)
     gens = cfg.budget.generations
     need(gens is None or gens >= 1, "budget.generations", gens, "null or an integer >= 1")
     be = cfg.backend
@@ -236,22 +293,13 @@ def validate(cfg: Config) -> Game:
     )
 
     ck, ev = cfg.checkpoint, cfg.evaluate
-    need(ck.every >= 1, "checkpoint.every", ck.every, "an integer >= 1 (generations)")
-    need(ck.keep >= 1, "checkpoint.keep", ck.keep, "an integer >= 1")
-    need(ev.episodes >= 1, "evaluate.episodes", ev.episodes, "an integer >= 1")
-    need(ev.noop_max >= 0, "evaluate.noop_max", ev.noop_max, "an integer >= 0")
-    need(ev.max_frames >= 1, "evaluate.max_frames", ev.max_frames, "an integer >= 1")
-    need(
-        ev.workers is None or ev.workers >= 1,
-        "evaluate.workers",
-        ev.workers,
-        "an integer >= 1, or null for one per core",
-    )
-    need(ev.video_max_steps >= 1, "evaluate.video_max_steps", ev.video_max_steps, "an integer >= 1")
+    integer("checkpoint.every", ck.every, 1)
+    integer("checkpoint.keep", ck.keep, 1)
+    validate_evaluation(ev)
 
-    from es_atari.policy import AtariPolicy  # the table must hold a whole perturbation
+    from es_atari.replica import make_policy  # the table must hold a whole perturbation
 
-    dim = AtariPolicy(game.n_actions, env.frame_stack, env.screen_size, pol.padding).num_params
+    dim = make_policy(cfg, game.n_actions).num_params
     need(
         es.noise.size >= dim,
         "es.noise.size",
@@ -259,3 +307,19 @@ def validate(cfg: Config) -> Game:
         f"at least the policy's {dim:,} parameters for {game.name}",
     )
     return game
+
+
+def validate_evaluation(ev: EvaluateConfig) -> None:
+    """The evaluation's own keys (also checked when `python -m es_atari.evaluate` overrides
+    them)."""
+    for key in ("episodes", "max_frames", "video_max_steps"):
+        value = getattr(ev, key)
+        if not value >= 1:
+            raise ConfigError(f"evaluate.{key}={value!r} is invalid; valid: an integer >= 1")
+    if not ev.noop_max >= 0:
+        raise ConfigError(f"evaluate.noop_max={ev.noop_max!r} is invalid; valid: an integer >= 0")
+    if not (ev.workers is None or ev.workers >= 1):
+        raise ConfigError(
+            f"evaluate.workers={ev.workers!r} is invalid; valid: an integer >= 1, or null for "
+            "one per core"
+        )

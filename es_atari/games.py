@@ -1,7 +1,8 @@
 """Game names as the paper writes them, mapped to ALE ids (data/games.csv).
 
-The table is a copy of ../shared/reference/games.csv (checked with gymnasium 1.4.0 and ale-py
-0.12.1). A game may be given by its paper name ("Q*Bert", "Montezuma's Revenge"), by its ALE id
+The table is the same as analysis/reference/games.csv, whose provenance
+analysis/reference/README.md gives (every id checked with gymnasium 1.4.0 and ale-py 0.12.1).
+A game may be given by its paper name ("Q*Bert", "Montezuma's Revenge"), by its ALE id
 ("ALE/Qbert-v5"), by the v4 id ("QbertNoFrameskip-v4"), or by the ROM name ("qbert"); matching
 ignores case, spaces and punctuation.
 """

@@ -30,8 +30,50 @@ filters are (in, ky, kx, out); the fc matrix is transposed with rows in HWC orde
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
+
+
+class Weights(NamedTuple):
+    """The folded network of one episode (es_atari/policy.py, AtariPolicy.freeze)."""
+
+    pad1: int  # "SAME" padding before conv1's input (top/left)
+    stride1: int
+    w1s: np.ndarray  # conv1 filters (positions, k, k, F1), for scattering changed pixels
+    w1m: np.ndarray  # conv1 as a matrix (F1, positions*k*k), for the dense refresh
+    b1: np.ndarray
+    pad2: int
+    stride2: int
+    w2s: np.ndarray  # conv2 filters (F1, k, k, F2)
+    w2m: np.ndarray  # conv2 as a matrix (F2, F1*k*k)
+    b2: np.ndarray
+    w3t: np.ndarray  # fc, transposed, rows in HWC order
+    b3: np.ndarray
+    wo: np.ndarray  # output layer (A, hidden)
+    bo: np.ndarray
+
+
+class State(NamedTuple):
+    """What one episode's forward keeps between steps, and the dense refresh's scratch."""
+
+    prev: np.ndarray  # the newest frame seen (84, 84) uint8
+    ys: np.ndarray  # per stack slot: the changed pixels' rows, columns and differences
+    xs: np.ndarray
+    ds: np.ndarray
+    counts: np.ndarray  # per stack slot: how many pixels changed
+    z1: np.ndarray  # pre-activations (HWC) and the padded activations after each ReLU
+    h1: np.ndarray
+    z2: np.ndarray
+    h2: np.ndarray
+    z3: np.ndarray
+    logits: np.ndarray
+    padded: np.ndarray  # dense refresh only: the padded stack, im2col columns, products
+    cols1: np.ndarray
+    cols2: np.ndarray
+    out1: np.ndarray
+    out2: np.ndarray
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
@@ -125,84 +167,28 @@ def _output(z3, b3, wo, bo, logits):
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def step(
-    new_frame,
-    slot,
-    prev,
-    ys,
-    xs,
-    ds,
-    counts,
-    pad1,
-    stride1,
-    w1s,
-    z1,
-    b1,
-    h1,
-    pad2,
-    stride2,
-    w2s,
-    z2,
-    b2,
-    h2,
-    w3t,
-    z3,
-    b3,
-    wo,
-    bo,
-    logits,
-):
-    """One incremental step: the stack shifted by `new_frame`. Returns the greedy action."""
-    positions = counts.shape[0]
-    counts[slot] = frame_diff(new_frame, prev, ys[slot], xs[slot], ds[slot])
+def step(new_frame, slot, w, s):
+    """One incremental step: the stack shifted by `new_frame` (weights `w`, state `s`).
+    Returns the greedy action."""
+    positions = s.counts.shape[0]
+    s.counts[slot] = frame_diff(new_frame, s.prev, s.ys[slot], s.xs[slot], s.ds[slot])
     for c in range(positions):
         k = (slot - (positions - 1) + c) % positions  # the diff that moved stack position c
-        _scatter_conv1(ys[k], xs[k], ds[k], counts[k], c, pad1, stride1, w1s, z1)
-    _update_h1(z1, b1, h1, pad2, stride2, w2s, z2)
-    _update_h2(z2, b2, h2, w3t, z3)
-    return _output(z3, b3, wo, bo, logits)
+        _scatter_conv1(s.ys[k], s.xs[k], s.ds[k], s.counts[k], c, w.pad1, w.stride1, w.w1s, s.z1)
+    _update_h1(s.z1, w.b1, s.h1, w.pad2, w.stride2, w.w2s, s.z2)
+    _update_h2(s.z2, w.b2, s.h2, w.w3t, s.z3)
+    return _output(s.z3, w.b3, w.wo, w.bo, s.logits)
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def refresh(
-    stack,
-    slot,
-    prev,
-    ys,
-    xs,
-    ds,
-    counts,
-    pad1,
-    stride1,
-    w1s,
-    z1,
-    b1,
-    h1,
-    pad2,
-    stride2,
-    w2s,
-    z2,
-    b2,
-    h2,
-    w3t,
-    z3,
-    b3,
-    wo,
-    bo,
-    logits,
-    padded,
-    cols1,
-    w1m,
-    cols2,
-    w2m,
-    out1,
-    out2,
-):
+def refresh(stack, slot, w, s):
     """Recompute every pre-activation densely from the stack, and the frame diffs within it."""
     positions, size = stack.shape[0], stack.shape[1]
+    z1, h1, z2, h2, cols1, cols2 = s.z1, s.h1, s.z2, s.h2, s.cols1, s.cols2
+    pad1, stride1, pad2, stride2 = w.pad1, w.stride1, w.pad2, w.stride2
     s1, f1 = z1.shape[0], z1.shape[2]
     kernel1 = int(np.sqrt(cols1.shape[0] // positions))
-    padded[:, pad1 : pad1 + size, pad1 : pad1 + size] = stack
+    s.padded[:, pad1 : pad1 + size, pad1 : pad1 + size] = stack
     for c in range(positions):
         for ky in range(kernel1):
             for kx in range(kernel1):
@@ -210,12 +196,13 @@ def refresh(
                 for oy in range(s1):
                     iy = oy * stride1 + ky
                     for ox in range(s1):
-                        cols1[q, oy * s1 + ox] = padded[c, iy, ox * stride1 + kx]
-    np.dot(w1m, cols1, out1)
+                        cols1[q, oy * s1 + ox] = s.padded[c, iy, ox * stride1 + kx]
+    out1 = s.out1
+    np.dot(w.w1m, cols1, out1)
     for f in range(f1):
         for p in range(s1 * s1):
             z1[p // s1, p % s1, f] = out1[f, p]
-            h1[pad2 + p // s1, pad2 + p % s1, f] = max(out1[f, p] + b1[f], np.float32(0.0))
+            h1[pad2 + p // s1, pad2 + p % s1, f] = max(out1[f, p] + w.b1[f], np.float32(0.0))
     s2, f2 = z2.shape[0], z2.shape[2]
     kernel2 = int(np.sqrt(cols2.shape[0] // f1))
     for c in range(f1):
@@ -226,16 +213,18 @@ def refresh(
                     iy = oy * stride2 + ky
                     for ox in range(s2):
                         cols2[q, oy * s2 + ox] = h1[iy, ox * stride2 + kx, c]
-    np.dot(w2m, cols2, out2)
+    out2 = s.out2
+    np.dot(w.w2m, cols2, out2)
     for f in range(f2):
         for p in range(s2 * s2):
             z2[p // s2, p % s2, f] = out2[f, p]
-            h2[p * f2 + f] = max(out2[f, p] + b2[f], np.float32(0.0))
-    z3[:] = np.dot(h2, w3t)
+            h2[p * f2 + f] = max(out2[f, p] + w.b2[f], np.float32(0.0))
+    s.z3[:] = np.dot(h2, w.w3t)
     # the diffs that brought the stack's frames in, for the next incremental steps
+    prev = s.prev
     for c in range(1, positions):
         k = (slot - (positions - 1) + c) % positions
         prev[:, :] = stack[c - 1]
-        counts[k] = frame_diff(stack[c], prev, ys[k], xs[k], ds[k])
+        s.counts[k] = frame_diff(stack[c], prev, s.ys[k], s.xs[k], s.ds[k])
     prev[:, :] = stack[positions - 1]
-    return _output(z3, b3, wo, bo, logits)
+    return _output(s.z3, w.b3, w.wo, w.bo, s.logits)

@@ -1,4 +1,6 @@
-"""The shared noise table (es-atari-facts.md, "Reference-code values").
+"""The shared noise table (the paper, §2.1: "a large block of Gaussian noise" that every worker
+builds at start; the reference code's SharedNoiseTable, openai/evolution-strategies-starter
+es_distributed/es.py: 250M float32 values from np.random.RandomState(123)).
 
 Every perturbation is a contiguous slice ``table[i : i + dim]`` of one large block of standard
 normal float32 values, drawn once from ``np.random.RandomState(seed).randn``: a member's whole

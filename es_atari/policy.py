@@ -6,7 +6,8 @@
     -> fully connected 256          -> VBN -> ReLU
     -> linear, one logit per action -> argmax (greedy, deterministic)
 
-Virtual batch norm (Salimans et al. 2016; es-atari-facts.md): for each parameter vector, a fixed
+Virtual batch norm (Salimans et al. 2016, "Improved techniques for training GANs", §3.4; the
+paper, §2.2): for each parameter vector, a fixed
 reference batch of 128 observations (random play, collected once per run) is passed through the
 network; each VBN layer normalises with that batch's per-channel (conv) or per-unit (fc) mean and
 biased variance, then applies its learned scale and shift. The statistics depend on theta and on
@@ -122,6 +123,7 @@ class AtariPolicy:
         specs += [ParamSpec("out.bias", (n_actions,), "zeros")]
         self.layout: tuple[ParamSpec, ...] = tuple(specs)
         self.num_params = sum(s.size for s in specs)
+        self.reference_batch: np.ndarray | None = None  # as given: checkpoints hold a copy
         self._reference: torch.Tensor | None = None
 
     # -- parameters ---------------------------------------------------------------------------
@@ -163,6 +165,7 @@ class AtariPolicy:
         """The fixed VBN reference batch: (B, 4, 84, 84) uint8 observations from random play."""
         if observations.dtype != np.uint8 or observations.shape[1:] != self.obs_shape:
             raise ValueError(f"reference batch must be uint8 (B, {self.obs_shape}) observations")
+        self.reference_batch = observations
         # Scaled and padded once: every episode passes this batch through the network.
         self._reference = F.pad(torch.from_numpy(observations).float() / 255.0, self._pads[0])
 
@@ -304,72 +307,47 @@ class FrozenPolicy:
         s2 = (s1 + p2 + q2 - k2) // strides[1] + 1
         hidden = w3.shape[0]
         contiguous = np.ascontiguousarray
-        self._w1s = contiguous(w1.permute(1, 2, 3, 0).numpy())  # (P, k, k, F1)
-        self._w1m = contiguous(w1.reshape(f1, -1).numpy())  # (F1, P*k*k)
-        self._w2s = contiguous(w2.permute(1, 2, 3, 0).numpy())  # (F1, k, k, F2)
-        self._w2m = contiguous(w2.reshape(f2, -1).numpy())  # (F2, F1*k*k)
-        # fc rows in HWC order: row (y, x, c) is torch's flattened input c * S2 * S2 + y * S2 + x
-        self._w3t = contiguous(
-            w3.view(hidden, f2, s2, s2).permute(2, 3, 1, 0).reshape(-1, hidden).numpy()
-        )
-        self._b1, self._b2, self._b3 = b1.numpy(), b2.numpy(), b3.numpy()
-        self._wo, self._bo = contiguous(wo.numpy()), bo.numpy()
         self._refresh_every = refresh_every
         pixels = size * size
-        self._prev = np.zeros((size, size), np.uint8)
-        self._ys = np.zeros((positions, pixels), np.int64)
-        self._xs = np.zeros((positions, pixels), np.int64)
-        self._ds = np.zeros((positions, pixels), np.float32)
-        self._counts = np.zeros(positions, np.int64)
-        self._padded = np.zeros((positions, size + p1 + q1, size + p1 + q1), np.uint8)
-        self._cols1 = np.empty((positions * k1 * k1, s1 * s1), np.float32)
-        self._out1 = np.empty((f1, s1 * s1), np.float32)
-        self._z1 = np.zeros((s1, s1, f1), np.float32)
-        self._h1 = np.zeros((s1 + p2 + q2, s1 + p2 + q2, f1), np.float32)
-        self._cols2 = np.empty((f1 * k2 * k2, s2 * s2), np.float32)
-        self._out2 = np.empty((f2, s2 * s2), np.float32)
-        self._z2 = np.zeros((s2, s2, f2), np.float32)
-        self._h2 = np.zeros(s2 * s2 * f2, np.float32)
-        self._z3 = np.zeros(hidden, np.float32)
-        self._logits = np.empty(wo.shape[0], np.float32)
+        self._weights = kernels.Weights(
+            pad1=p1,
+            stride1=strides[0],
+            w1s=contiguous(w1.permute(1, 2, 3, 0).numpy()),
+            w1m=contiguous(w1.reshape(f1, -1).numpy()),
+            b1=b1.numpy(),
+            pad2=p2,
+            stride2=strides[1],
+            w2s=contiguous(w2.permute(1, 2, 3, 0).numpy()),
+            w2m=contiguous(w2.reshape(f2, -1).numpy()),
+            b2=b2.numpy(),
+            # fc rows in HWC order: row (y, x, c) is torch's flattened input c*S2*S2 + y*S2 + x
+            w3t=contiguous(
+                w3.view(hidden, f2, s2, s2).permute(2, 3, 1, 0).reshape(-1, hidden).numpy()
+            ),
+            b3=b3.numpy(),
+            wo=contiguous(wo.numpy()),
+            bo=bo.numpy(),
+        )
+        self._state = kernels.State(
+            prev=np.zeros((size, size), np.uint8),
+            ys=np.zeros((positions, pixels), np.int64),
+            xs=np.zeros((positions, pixels), np.int64),
+            ds=np.zeros((positions, pixels), np.float32),
+            counts=np.zeros(positions, np.int64),
+            z1=np.zeros((s1, s1, f1), np.float32),
+            h1=np.zeros((s1 + p2 + q2, s1 + p2 + q2, f1), np.float32),
+            z2=np.zeros((s2, s2, f2), np.float32),
+            h2=np.zeros(s2 * s2 * f2, np.float32),
+            z3=np.zeros(hidden, np.float32),
+            logits=np.empty(wo.shape[0], np.float32),
+            padded=np.zeros((positions, size + p1 + q1, size + p1 + q1), np.uint8),
+            cols1=np.empty((positions * k1 * k1, s1 * s1), np.float32),
+            cols2=np.empty((f1 * k2 * k2, s2 * s2), np.float32),
+            out1=np.empty((f1, s1 * s1), np.float32),
+            out2=np.empty((f2, s2 * s2), np.float32),
+        )
         self._last = np.zeros(obs_shape, np.uint8)
         self._slot = 0
-        # the kernels' arguments after (observation, slot): state and weights, then the scratch
-        # arrays only the dense refresh uses (es_atari/kernels.py, step and refresh)
-        self._state = (
-            self._prev,
-            self._ys,
-            self._xs,
-            self._ds,
-            self._counts,
-            p1,
-            strides[0],
-            self._w1s,
-            self._z1,
-            self._b1,
-            self._h1,
-            p2,
-            strides[1],
-            self._w2s,
-            self._z2,
-            self._b2,
-            self._h2,
-            self._w3t,
-            self._z3,
-            self._b3,
-            self._wo,
-            self._bo,
-            self._logits,
-        )
-        self._dense = (
-            self._padded,
-            self._cols1,
-            self._w1m,
-            self._cols2,
-            self._w2m,
-            self._out1,
-            self._out2,
-        )
         self._since_refresh = -1  # no state yet
 
     def act(self, observation: np.ndarray) -> int:
@@ -379,19 +357,19 @@ class FrozenPolicy:
             observation[:-1], self._last[1:]
         )
         self._last[:] = observation
-        self._slot = (self._slot + 1) % self._counts.size
+        self._slot = (self._slot + 1) % self._state.counts.size
         if shifted:
-            action = k.step(observation[-1], self._slot, *self._state)
+            action = k.step(observation[-1], self._slot, self._weights, self._state)
             self._since_refresh += 1
         else:
-            action = k.refresh(observation, self._slot, *self._state, *self._dense)
+            action = k.refresh(observation, self._slot, self._weights, self._state)
             self._since_refresh = 0
         return int(action)
 
     def logits(self, observations: np.ndarray) -> np.ndarray:
         """(B, 4, 84, 84) uint8 -> (B, A) float32, one observation at a time, in order."""
-        out = np.empty((len(observations), self._logits.size), np.float32)
+        out = np.empty((len(observations), self._state.logits.size), np.float32)
         for i, obs in enumerate(observations):
             self.act(obs)
-            out[i] = self._logits
+            out[i] = self._state.logits
         return out

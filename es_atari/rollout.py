@@ -1,4 +1,5 @@
-"""Episodes: a frozen policy playing one AtariEnv, and the random play behind the VBN batch."""
+"""Episodes: the one loop in which a frozen policy plays an AtariEnv, and the random play behind
+the VBN reference batch."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from es_atari.atari import AtariEnv
-from es_atari.policy import FrozenPolicy
+from es_atari.atari import AtariEnv, noop_counts
+from es_atari.policy import FrozenPolicy, TorchFrozenPolicy
 
 
 @dataclass(frozen=True)
@@ -18,11 +19,22 @@ class Episode:
     truncated: bool  # stopped by the step cap or the frame cap, not by the game
 
 
-def run_episode(env: AtariEnv, policy: FrozenPolicy, noops: int, step_cap: int) -> Episode:
-    """Play greedily from a reset with `noops` no-ops until game over or `step_cap` agent steps."""
+def run_episode(
+    env: AtariEnv,
+    policy: FrozenPolicy | TorchFrozenPolicy,
+    noops: int,
+    step_cap: int,
+    screens: list[np.ndarray] | None = None,
+    max_screens: int = 0,
+) -> Episode:
+    """Play greedily from a reset with `noops` no-ops until game over, the environment's frame
+    cap or `step_cap` agent steps. With `screens`, the RGB screen before each of the first
+    `max_screens` steps is appended to it (for a video)."""
     obs = env.reset(noops)
     done = env.terminated or env.truncated
     while not done and env.episode_steps < step_cap:
+        if screens is not None and len(screens) < max_screens:
+            screens.append(env.ale.getScreenRGB().copy())
         obs, _, done = env.step(policy.act(obs))
     return Episode(env.episode_return, env.episode_steps, env.episode_frames, not env.terminated)
 
@@ -36,7 +48,7 @@ def collect_reference_batch(
     batch: list[np.ndarray] = []
     frames = 0
     while len(batch) < size:
-        obs = env.reset(int(rng.integers(1, noop_max + 1)) if noop_max > 0 else 0)
+        obs = env.reset(int(noop_counts(rng, 1, noop_max)[0]))
         done = False
         while not done and len(batch) < size:
             obs, _, done = env.step(int(rng.integers(env.n_actions)))

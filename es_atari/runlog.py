@@ -8,7 +8,10 @@ renamed over the target, so a reader or a crash never sees half a file):
     status.json           {"state": running|finished|failed, "generation", "frames", ...}
     progress.csv          one row per generation, columns PROGRESS_COLUMNS below
     vbn_reference.npz     the VBN reference batch (uint8, 128 x 4 x 84 x 84)
+    checkpoints/          ckpt-<generation>.npz and .json (es_atari/checkpoint.py)
     theta_final.npy       the final parameters (float32), written when training ends
+    eval.json             the Table 2 evaluation (es_atari/evaluate.py); earlier ones are kept
+                          in evaluations/, and eval_episode0.gif is its first episode
 
 The progress.csv schema is PROGRESS_COLUMNS; docs/run-logs.md is generated from it and a test
 keeps the two in step.
@@ -35,6 +38,11 @@ RUN_FILE = "run.json"
 REFERENCE_BATCH_FILE = "vbn_reference.npz"
 FINAL_THETA_FILE = "theta_final.npy"
 CONFIG_DIR = ".hydra"
+CHECKPOINT_DIR = "checkpoints"
+EVAL_FILE = "eval.json"
+EVAL_ARCHIVE_DIR = "evaluations"
+VIDEO_FILE = "eval_episode0.gif"
+LOCK_FILE = ".lock"
 
 # name -> meaning. Order is the column order of progress.csv.
 PROGRESS_COLUMNS: dict[str, str] = {
@@ -67,10 +75,12 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "workers": "replicas that evaluated this generation",
     "busy_frac": "time the workers spent on episodes / (workers x generation_s); the rest is "
     "waiting at the generation's end, the update and messaging",
-    "worker_failures": "worker processes lost this generation (the run stops on any)",
     "bytes_per_worker": "bytes a worker sent and received this generation (mean over workers); "
     "scalars only, no parameter vectors",
 }
+# Columns that older run directories have and this schema dropped: a resumed old run keeps
+# its logged rows (less these columns), so no run directory is refused for its age.
+DROPPED_COLUMNS = ("worker_failures",)
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -127,9 +137,6 @@ class RunDirError(RuntimeError):
 
 def is_run_dir(path: Path) -> bool:
     return any((path / name).exists() for name in (PROGRESS_FILE, STATUS_FILE, RUN_FILE))
-
-
-LOCK_FILE = ".lock"
 
 
 @contextlib.contextmanager
@@ -194,9 +201,14 @@ class ProgressLog:
             return
         with self.path.open(newline="") as f:
             reader = csv.DictReader(f)
-            if reader.fieldnames != list(PROGRESS_COLUMNS):
+            found = [c for c in reader.fieldnames or [] if c not in DROPPED_COLUMNS]
+            if found != list(PROGRESS_COLUMNS):
                 raise RunDirError(f"{self.path} has columns {reader.fieldnames}, not this schema's")
-            self.rows = [row for row in reader if int(row["generation"]) < keep_below]
+            self.rows = [
+                {c: row[c] for c in PROGRESS_COLUMNS}
+                for row in reader
+                if int(row["generation"]) < keep_below
+            ]
         if [int(r["generation"]) for r in self.rows] != list(range(keep_below)):
             raise RunDirError(f"{self.path} lacks rows before generation {keep_below}")
 
@@ -211,6 +223,14 @@ class ProgressLog:
         writer.writeheader()
         writer.writerows(self.rows)
         write_text(self.path, out.getvalue())
+
+
+def logged_generations(run_dir: Path) -> int:
+    path = run_dir / PROGRESS_FILE
+    if not path.exists():
+        return 0
+    with path.open() as f:
+        return max(sum(1 for _ in f) - 1, 0)  # less the header
 
 
 def schema_markdown() -> str:

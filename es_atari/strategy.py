@@ -3,16 +3,17 @@
 numpy only; it knows nothing of Atari. A parameter vector is a flat float32 array, a member's
 perturbation is a slice of the shared noise table named by one integer, and a generation is
 
-    indices = ask(state, params, noise_size, dim)      # n slice starts, one per antithetic pair
+    indices = ask(params, generation, noise_size, dim)  # n slice starts, one per antithetic pair
     ... evaluate theta + sigma*eps_i and theta - sigma*eps_i for each i (elsewhere) ...
     state, info = tell(state, params, noise, indices, returns)   # returns: (n, 2) floats
 
-Every replica of Algorithm 2 holds its own `ESState` and runs the same `tell` on the same
-returns, so the replicas stay identical by construction; `tell` uses only element-wise float32
-arithmetic in a fixed order (no BLAS reductions), so its result does not depend on the CPU's
-vector width either.
+`ask` needs no parameters, only the generation: the driver of Algorithm 2 calls it and sends
+the indices out with the tasks. Every replica holds its own `ESState` and runs the same `tell`
+on the same indices and returns, so the replicas stay identical by construction; `tell` uses
+only element-wise float32 arithmetic in a fixed order (no BLAS reductions), so its result does
+not depend on the CPU's vector width either.
 
-Where this departs from the seed document's Algorithm 1 (theta += alpha / (s sigma) sum F_i eps_i),
+Where this departs from the paper's Algorithm 1 (theta += alpha / (n sigma) sum F_i eps_i),
 following the reference implementation (openai/evolution-strategies-starter, es_distributed):
   * fitness shaping: F_i is replaced by the centered rank of the return among all 2n returns,
     in [-0.5, 0.5], which makes the update invariant to the scale and outliers of game scores;
@@ -36,11 +37,10 @@ from typing import Protocol
 
 import numpy as np
 
+from es_atari.streams import Stream, generator
+
 RANK_TIES = ("average", "ordinal")
 EPISODE_CAP_MODES = ("fixed", "adaptive")
-
-# Independent random streams derived from the run's seed; each is SeedSequence([seed, stream, ...]).
-STREAM_NOISE_INDICES = 0
 
 
 class NoiseSource(Protocol):
@@ -94,9 +94,9 @@ def init_state(theta: np.ndarray) -> ESState:
     return ESState(theta, AdamState(zeros, zeros.copy(), 0), 0)
 
 
-def ask(state: ESState, params: ESParams, noise_size: int, dim: int) -> np.ndarray:
+def ask(params: ESParams, generation: int, noise_size: int, dim: int) -> np.ndarray:
     """This generation's n noise-table slice starts: a function of (seed, generation) only."""
-    rng = np.random.default_rng([params.seed, STREAM_NOISE_INDICES, state.generation])
+    rng = generator(params.seed, Stream.NOISE_INDICES, generation)
     return rng.integers(0, noise_size - dim + 1, size=params.pairs, dtype=np.int64)
 
 

@@ -21,6 +21,8 @@ from hydra import compose, initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
+from es_atari import runlog
+
 CONF = Path(__file__).resolve().parents[1] / "conf"
 STALE_AFTER_S = 3600.0
 
@@ -60,7 +62,7 @@ def jobs(overrides: list[str]) -> list[Job]:
 
 
 def job_state(run_dir: Path) -> dict[str, object]:
-    status_path = run_dir / "status.json"
+    status_path = run_dir / runlog.STATUS_FILE
     if not status_path.exists():
         return {"state": "missing", "frames": 0, "score": None, "score_from": ""}
     status = json.loads(status_path.read_text())
@@ -70,12 +72,13 @@ def job_state(run_dir: Path) -> dict[str, object]:
     elif state == "running" and time.time() - float(status.get("updated", 0)) > STALE_AFTER_S:
         state = "stale"
     score, source = None, ""
-    if (run_dir / "eval.json").exists():
-        score, source = json.loads((run_dir / "eval.json").read_text())["mean"], "eval.json"
-    elif (run_dir / "progress.csv").exists():
+    if (run_dir / runlog.EVAL_FILE).exists():
+        score = json.loads((run_dir / runlog.EVAL_FILE).read_text())["mean"]
+        source = runlog.EVAL_FILE
+    elif (run_dir / runlog.PROGRESS_FILE).exists():
         import pandas as pd
 
-        logged = pd.read_csv(run_dir / "progress.csv")["eval_return_mean"].dropna()
+        logged = pd.read_csv(run_dir / runlog.PROGRESS_FILE)["eval_return_mean"].dropna()
         if len(logged):
             score, source = float(logged.iloc[-1]), "last logged eval"
     return {

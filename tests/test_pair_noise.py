@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from es_atari import pair_noise
 from es_atari.train import train
+from experiments import pair_noise
 
 from .conftest import make_config
 

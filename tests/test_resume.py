@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import psutil
 import pytest
 
 from es_atari import checkpoint, runlog
@@ -142,6 +143,43 @@ def test_second_sigint_stops_at_once_keeping_the_last_checkpoint(tmp_path, refer
     assert shas(d) == shas(reference)
 
 
+def _worker_pids(pid: int) -> list[int]:
+    children = psutil.Process(pid).children(recursive=True)
+    return [p.pid for p in children if "spawn_main" in " ".join(p.cmdline())]
+
+
+@pytest.mark.slow
+def test_worker_killed_mid_generation_stops_in_one_line_and_resume_is_bit_identical(
+    tmp_path, reference
+):
+    d = tmp_path / "run"
+    proc = subprocess.Popen(
+        command(d, "budget.generations=6", "backend.workers=2"),
+        cwd=ROOT,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.time() + 120
+    while rows(d) < 2 and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    workers = _worker_pids(proc.pid)
+    assert len(workers) == 2 and proc.poll() is None
+    psutil.Process(workers[1]).send_signal(signal.SIGKILL)  # generation 2 is under way
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1 and "Traceback" not in err
+    (line,) = [x for x in err.splitlines() if x.startswith("error:")]
+    assert f"(pid {workers[1]}) died with exit status -9 (SIGKILL)" in line
+    assert "the last checkpoint (generation " in line and f"hydra.run.dir={d}" in line
+    status = runlog.read_json(d / runlog.STATUS_FILE)
+    assert status["state"] == "failed" and "died" in status["error"]
+    latest = checkpoint.latest_valid(d)
+    assert latest is not None and latest["generation"] == rows(d) >= 2
+    out = run_cli(d, "budget.generations=6", "backend.workers=2")
+    assert out.returncode == 0, out.stderr
+    assert shas(d) == shas(reference)
+
+
 @pytest.mark.slow
 def test_damaged_checkpoint_is_skipped_for_the_previous_one(tmp_path, reference):
     d = tmp_path / "run"
@@ -185,7 +223,7 @@ def test_a_run_copied_without_its_checkpoints_is_never_restarted_over_its_log(tm
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert "has 6 logged generations but no valid checkpoint" in out.stderr
     assert (d / runlog.PROGRESS_FILE).read_text() == before
-    assert not (d / checkpoint.CHECKPOINT_DIR).exists()
+    assert not (d / runlog.CHECKPOINT_DIR).exists()
 
 
 @pytest.mark.slow
@@ -210,11 +248,11 @@ def test_unwritable_run_directory_is_reported_before_training(tmp_path):
 
 
 def test_full_disk_is_reported_before_training(tmp_path, monkeypatch):
-    from es_atari import train as train_module
+    from es_atari import rundir
     from es_atari.train import train
 
     monkeypatch.setattr(
-        train_module.shutil, "disk_usage", lambda _: type("Usage", (), {"free": 1 << 20})()
+        rundir.shutil, "disk_usage", lambda _: type("Usage", (), {"free": 1 << 20})()
     )
     with pytest.raises(runlog.RunDirError, match="MB free; its checkpoints need"):
         train(make_config(*BASE), tmp_path / "run")
@@ -225,7 +263,7 @@ def test_full_disk_is_reported_before_training(tmp_path, monkeypatch):
 def test_evaluation_protocol(tmp_path):
     """No-ops within 1..30, the frame cap respected, raw scores: replayed episode by episode."""
     from es_atari.evaluate import evaluate_run
-    from es_atari.replica import make_eval_env, make_policy
+    from es_atari.replica import make_eval_env, run_policy
     from es_atari.rollout import run_episode
 
     d = tmp_path / "run"
@@ -254,11 +292,10 @@ def test_evaluation_protocol(tmp_path):
     cfg = make_config(*BASE, "game=SpaceInvaders", "evaluate.max_frames=3000")
     from omegaconf import OmegaConf
 
-    config = OmegaConf.to_container(cfg, resolve=True)
+    config = OmegaConf.to_object(cfg)
     env = make_eval_env(config, "ALE/SpaceInvaders-v5")
     assert env.prep.max_episode_frames == 3000 and env.prep.noop_max >= 30
-    policy = make_policy(config, env.n_actions)
-    policy.set_reference_batch(runlog.load_reference_batch(d / runlog.REFERENCE_BATCH_FILE))
+    policy = run_policy(config, env.n_actions, d)
     theta = np.load(d / runlog.FINAL_THETA_FILE)
     for score, noops, frames in zip(
         saved["scores"], saved["noops"], saved["episode_frames"], strict=True

@@ -68,7 +68,7 @@ def test_gradient_estimate_points_along_a_known_gradient():
     c = rng.standard_normal(dim)
     p = params(population=2 * pairs)
     theta = np.zeros(dim, np.float32)
-    idx = strategy.ask(strategy.init_state(theta), p, 200_000, dim)
+    idx = strategy.ask(p, 0, 200_000, dim)
     returns = np.array(
         [
             [c @ (theta + p.sigma * noise.get(i, dim)), c @ (theta - p.sigma * noise.get(i, dim))]
@@ -106,7 +106,7 @@ def test_tell_applies_adam_to_minus_g_plus_l2_theta():
     noise = ArrayNoise(rng.standard_normal(5_000).astype(np.float32))
     p = params(l2=0.005)
     state = strategy.init_state(rng.standard_normal(100).astype(np.float32))
-    idx = strategy.ask(state, p, 5_000, 100)
+    idx = strategy.ask(p, state.generation, 5_000, 100)
     returns = rng.standard_normal((4, 2))
     new, info = strategy.tell(state, p, noise, idx, returns)
     g = strategy.estimate_gradient(returns, idx, noise, 100, p)
@@ -119,12 +119,10 @@ def test_tell_applies_adam_to_minus_g_plus_l2_theta():
 
 def test_ask_is_a_function_of_seed_and_generation():
     p = params(population=10)
-    s0 = strategy.init_state(np.zeros(10, np.float32))
-    a, b = strategy.ask(s0, p, 1000, 10), strategy.ask(s0, p, 1000, 10)
+    a, b = strategy.ask(p, 0, 1000, 10), strategy.ask(p, 0, 1000, 10)
     np.testing.assert_array_equal(a, b)
     assert a.shape == (5,) and a.max() <= 990
-    s1 = strategy.ESState(s0.theta, s0.adam, 1)
-    assert not np.array_equal(a, strategy.ask(s1, p, 1000, 10))
+    assert not np.array_equal(a, strategy.ask(p, 1, 1000, 10))
 
 
 def test_es_climbs_a_smooth_objective():
@@ -136,7 +134,7 @@ def test_es_climbs_a_smooth_objective():
     state = strategy.init_state(np.zeros(dim, np.float32))
     start = np.linalg.norm(target)
     for _ in range(150):
-        idx = strategy.ask(state, p, noise.values.size, dim)
+        idx = strategy.ask(p, state.generation, noise.values.size, dim)
         returns = np.array(
             [
                 [

@@ -113,6 +113,16 @@ def cli(*args, cwd=ROOT):
         ("budget=foo", "Available options in 'budget': local; paper; smoke"),
         ("es.sigmaa=1", "Key 'sigmaa' not in 'ESConfig'"),
         ("es.sigma=abc", "'abc' of type 'str' could not be converted to Float"),
+        ("es.sigma=nan", "es.sigma=nan is invalid; valid: a finite number, > 0"),
+        ("es.learning_rate=inf", "es.learning_rate=inf is invalid; valid: a finite number"),
+        ("es.l2=-0.1", "es.l2=-0.1 is invalid; valid: a finite number, >= 0"),
+        ("es.episode_cap.ratio=-inf", "es.episode_cap.ratio=-inf is invalid"),
+        ("policy.vbn_epsilon=nan", "policy.vbn_epsilon=nan is invalid"),
+        ("seed=-1", "seed=-1 is invalid; valid: an integer >= 0"),
+        ("es.noise.seed=4294967296", "es.noise.seed=4294967296 is invalid; valid: an integer in"),
+        ("budget.frames=-5", "budget.frames=-5 is invalid"),
+        ("checkpoint.every=0", "checkpoint.every=0 is invalid"),
+        ("evaluate.episodes=0", "evaluate.episodes=0 is invalid"),
     ],
 )
 def test_bad_values_refused_in_one_line(tmp_path, override, needle):
@@ -126,8 +136,9 @@ def test_bad_values_refused_in_one_line(tmp_path, override, needle):
 
 
 def _noops(*overrides):
-    cfg = OmegaConf.to_container(make_config(*SMOKE, *overrides), resolve=True)
-    tasks = generation_tasks(cfg, generation=3, step_cap=100)
+    cfg = OmegaConf.to_object(make_config(*SMOKE, *overrides))
+    indices = np.arange(cfg.es.population // 2)
+    tasks = generation_tasks(cfg, generation=3, indices=indices, step_cap=100)
     return [t.noops for t in tasks if t.member >= 0], [t.noops for t in tasks if t.member < 0]
 
 

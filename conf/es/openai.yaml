@@ -1,8 +1,9 @@
-# OpenAI-ES. The paper gives no numbers for Atari; these are the reference code's
-# (uber-research/deep-neuroevolution on openai/evolution-strategies-starter), es-atari-facts.md.
+# OpenAI-ES. The paper gives no numbers for Atari; these are the reference code's: the ES of
+# uber-research/deep-neuroevolution (its Atari configurations, configurations/*.json, and
+# es_distributed/es.py, optimizers.py), built on openai/evolution-strategies-starter.
 population: 5000             # episodes per generation, 2,500 antithetic pairs (budgets override)
-sigma: 0.02                  # reference GPU config; its CPU config has 0.005. 0.02 is the value
-                             # the facts note's 2-core prototype learned Pong with.
+sigma: 0.02                  # reference GPU config; its CPU config has 0.005 (docs/experiments.md
+                             # has the runs behind keeping 0.02)
 learning_rate: 0.01          # Adam step size (reference)
 beta1: 0.9                   # Adam (reference)
 beta2: 0.999                 # Adam (reference)
@@ -13,9 +14,8 @@ rank_ties: average           # tied returns share their mean rank. The reference
                              # which adds noise early in Pong, where most returns are -21.
 pair_starts: independent     # no-op count at reset: drawn per member ("independent", as in the
                              # reference code) or once per antithetic pair ("shared": common random
-                             # numbers). Measured on Pong (python -m es_atari.pair_noise): shared
-                             # starts left the variance of a pair's return difference as it was
-                             # (29.8 against 31.1), so the reference's choice stays.
+                             # numbers); docs/experiments.md, "what a pair's return difference is
+                             # made of", has why the reference's choice stays
 eval_episodes: 1             # unperturbed-theta episodes per generation, for eval_return_mean
 episode_cap:                 # agent steps per training episode (1 step = 4 frames)
   mode: fixed                # reference: a fixed 5,000-step cap; "adaptive" is the paper's

@@ -1,33 +1,34 @@
-"""One replica in this process: the reference backend the others must match bit for bit."""
+"""One worker in this process: the reference backend the others must match bit for bit."""
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Callable, Sequence
+from typing import Any
 
-from es_atari.replica import Replica, ReplicaSpec, Result, Task
-from es_atari.strategy import TellInfo
+from es_atari.backends import remote_method
+from es_atari.threads import pin_threads
 
 
 class SerialBackend:
-    def __init__(self, spec: ReplicaSpec) -> None:
-        self.replica = Replica(spec)
-        self.workers = 1
-        self.initial_sha256 = [self.replica.theta_sha256]
+    workers = 1
 
-    def evaluate(self, tasks: list[Task]) -> list[Result]:
-        return [self.replica.run(task) for task in tasks]
+    def __init__(self, factory: Callable[[], Any]) -> None:
+        pin_threads()  # the same thread counts as a pool worker: the same arithmetic
+        self.worker = factory()
 
-    def tell(self, generation: int, returns: np.ndarray) -> list[TellInfo]:
-        return [self.replica.tell(generation, returns)]
+    def map(self, tasks: Sequence[Any]) -> list[Any]:
+        return [self.worker.run(task) for task in tasks]
 
-    def save_checkpoint(self, path: str) -> str:
-        return self.replica.save_checkpoint(path)
+    def broadcast(self, method: str, *args: Any) -> list[Any]:
+        return [self.call(method, *args)]
 
-    def save_theta(self, path: str) -> None:
-        self.replica.save_theta(path)
+    def call(self, method: str, *args: Any) -> Any:
+        return remote_method(self.worker, method)(*args)
 
     def traffic_bytes(self) -> list[int]:
         return [0]  # nothing crosses a process boundary
 
     def close(self) -> None:
-        self.replica.env.close()
+        close = getattr(self.worker, "close", None)
+        if callable(close):
+            close()

@@ -1,4 +1,4 @@
-"""`python -m es_atari.pair_noise RUN_DIR [--checkpoint NPZ] [--pairs 20] [--seed 0] [--out FILE]`
+"""`python -m experiments.pair_noise RUN_DIR [--checkpoint NPZ] [--pairs 20] [--out FILE]`
 
 How much of an antithetic pair's return difference d = F(theta + sigma eps) - F(theta - sigma
 eps) is the perturbation's doing, and how much the episode's start? ES's gradient weighs each
@@ -20,59 +20,38 @@ overwritten) and prints them.
 
 from __future__ import annotations
 
-import os
+import argparse
+import functools
+import sys
+import time
+from pathlib import Path
+from typing import Any
 
-for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from multiprocessing import get_context  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
-
-import numpy as np  # noqa: E402
-from omegaconf import OmegaConf  # noqa: E402
-
-from es_atari import checkpoint, runlog  # noqa: E402
+from es_atari import checkpoint, runlog
+from es_atari.atari import noop_counts
+from es_atari.replica import Task
 
 SETTINGS = ("shared", "independent")
 REPEATS = 2
-_worker: dict[str, Any] = {}
 
 
 class PairNoiseError(RuntimeError):
     """Bad input; the message is one line."""
 
 
-def _init_worker(config: dict[str, Any], ale_id: str, run_dir: str, npz: str) -> None:
-    from es_atari.replica import Replica, ReplicaSpec
-
-    _worker["replica"] = Replica(ReplicaSpec(config, ale_id, run_dir, npz))
-
-
-def _episode(job: tuple[int, int, int, int]) -> tuple[float, int]:
-    from es_atari import strategy
-
-    index, sign, noops, step_cap = job
-    replica = _worker["replica"]
-    theta = strategy.perturb(replica.state.theta, replica.noise, index, sign, replica.params.sigma)
-    episode = replica.play(theta, noops, step_cap)
-    return episode.episode_return, episode.frames
-
-
 def jobs_for(
-    indices: np.ndarray, rng: np.random.Generator, noop_max: int, step_cap: int
-) -> list[tuple[int, int, int, int]]:
-    """Per pair, per repeat: (shared +, shared -, independent +, independent -)."""
+    indices: np.ndarray, rng: np.random.Generator, noop_max: int, step_cap: int, generation: int
+) -> list[Task]:
+    """Per pair, per repeat: (shared +, shared -, independent +, independent -); member 0 plays
+    theta + sigma eps and member 1 theta - sigma eps."""
     jobs = []
     for index in indices:
         for _ in range(REPEATS):
-            draws = rng.integers(1, noop_max + 1, size=3) if noop_max > 0 else [0, 0, 0]
-            shared, plus, minus = (int(n) for n in draws)
-            jobs += [(int(index), +1, shared, step_cap), (int(index), -1, shared, step_cap)]
-            jobs += [(int(index), +1, plus, step_cap), (int(index), -1, minus, step_cap)]
+            shared, plus, minus = (int(n) for n in noop_counts(rng, 3, noop_max))
+            for member, noops in ((0, shared), (1, shared), (0, plus), (1, minus)):
+                jobs.append(Task(generation, member, int(index), noops, step_cap))
     return jobs
 
 
@@ -94,10 +73,12 @@ def summarise(returns: np.ndarray) -> dict[str, Any]:
 
 
 def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int) -> dict[str, Any]:
+    from es_atari.backends import make_backend
+    from es_atari.config import load_run_config
     from es_atari.games import resolve_game
+    from es_atari.replica import Replica, ReplicaSpec, make_policy
 
-    config_path = run_dir / runlog.CONFIG_DIR / "config.yaml"
-    if not config_path.exists():
+    if not (run_dir / runlog.CONFIG_DIR / "config.yaml").exists():
         raise PairNoiseError(f"{run_dir} is not a run directory (no .hydra/config.yaml)")
     if npz is None:
         latest = checkpoint.latest_valid(run_dir)
@@ -108,23 +89,24 @@ def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int
         raise PairNoiseError(f"checkpoint {npz} does not exist")
     if pairs < 3:
         raise PairNoiseError(f"--pairs {pairs} is too few; valid: an integer >= 3")
-    config: dict[str, Any] = OmegaConf.to_container(  # type: ignore[assignment]
-        OmegaConf.load(config_path), resolve=True
-    )
-    from es_atari.replica import make_policy
-
-    game = resolve_game(config["game"])
-    noop_max, step_cap = config["env"]["noop_max"], config["es"]["episode_cap"]["initial"]
+    config = load_run_config(run_dir)
+    game = resolve_game(config.game)
+    noop_max, step_cap = config.env.noop_max, config.es.episode_cap.initial
     dim = make_policy(config, game.n_actions).num_params
+    generation = checkpoint.load_replica_state(npz)[0].generation
     rng = np.random.default_rng(seed)
-    indices = rng.integers(0, config["es"]["noise"]["size"] - dim + 1, size=pairs)
-    jobs = jobs_for(indices, rng, noop_max, step_cap)
+    indices = rng.integers(0, config.es.noise.size - dim + 1, size=pairs)
+    jobs = jobs_for(indices, rng, noop_max, step_cap, generation)
+    spec = ReplicaSpec(config, game.ale_id, str(run_dir), str(npz))
     start = time.perf_counter()
-    with get_context("spawn").Pool(
-        workers, initializer=_init_worker, initargs=(config, game.ale_id, str(run_dir), str(npz))
-    ) as pool:
-        results = pool.map(_episode, jobs, chunksize=1)
-    returns = np.array([r for r, _ in results], dtype=np.float64)
+    backend = make_backend(
+        "serial" if workers == 1 else "pool", functools.partial(Replica, spec), workers
+    )
+    try:
+        results = backend.map(jobs)
+    finally:
+        backend.close()
+    returns = np.array([r.episode.episode_return for r in results], dtype=np.float64)
     returns = returns.reshape(pairs, REPEATS, len(SETTINGS), 2)
     return {
         "run_dir": str(run_dir),
@@ -133,7 +115,7 @@ def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int
         "pairs": pairs,
         "seed": seed,
         "step_cap": step_cap,
-        "frames": int(sum(f for _, f in results)),
+        "frames": int(sum(r.episode.frames for r in results)),
         "wall_s": round(time.perf_counter() - start, 1),
         "figures": summarise(returns),
         "returns_layout": "[pair][repeat][shared, independent][+, -]",
@@ -145,7 +127,7 @@ def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int
 def main(argv: list[str] | None = None) -> int:
     from es_atari.config import default_workers
 
-    parser = argparse.ArgumentParser(prog="python -m es_atari.pair_noise", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m experiments.pair_noise", description=__doc__)
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--checkpoint", type=Path, default=None)
     parser.add_argument("--pairs", type=int, default=20)

@@ -1,0 +1,260 @@
+"""The run directory's lifecycle: new, resumed or refused; its checks, status and signals.
+
+A run directory that already holds a run is resumed, never overwritten: from its newest valid
+checkpoint, if its result-changing config is the same (es_atari/checkpoint.py), and a finished
+run is not retrained. Before any training it is checked for writability and free disk space.
+status.json always says how training ended (running, interrupted, failed or finished), so a
+reader (the analysis, a sweep) never sees a dead run as running. SIGINT and SIGTERM ask for a
+stop at the end of the current generation; a second SIGINT stops at once.
+
+What the files hold is es_atari/runlog.py; this module decides when they are written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import os
+import platform
+import shutil
+import signal
+import socket
+import sys
+import time
+import traceback
+from collections.abc import Iterator
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from es_atari import checkpoint, runlog
+from es_atari.config import Config, migrate_saved_config
+
+log = logging.getLogger("es_atari")
+
+PACKAGES = (
+    "es-atari",
+    "numpy",
+    "torch",
+    "numba",
+    "gymnasium",
+    "ale-py",
+    "hydra-core",
+    "opencv-python-headless",
+)
+
+
+class Interrupted(Exception):
+    """Training stopped by a signal after writing a checkpoint."""
+
+    def __init__(self, signum: int, message: str) -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
+class TrainingStopped(RuntimeError):
+    """Training cannot go on (a worker died, a number went non-finite); one line for the user,
+    with the last checkpoint and the command that continues."""
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+@dataclass
+class RunDir:
+    """An opened run directory: where it stands, and the one place its status is written."""
+
+    path: Path
+    status: dict[str, Any]
+    resume: dict[str, Any] | None  # the newest valid checkpoint's manifest; None: from scratch
+
+    def set_status(self, **fields: Any) -> None:
+        self.status.update(fields, updated=time.time())
+        runlog.write_json(self.path / runlog.STATUS_FILE, self.status)
+
+    def resume_command(self) -> str:
+        """The command line that continues this run."""
+        try:
+            overrides = OmegaConf.load(self.path / runlog.CONFIG_DIR / "overrides.yaml")
+            args = [str(o) for o in overrides if not str(o).startswith("hydra.run.dir=")]
+        except (OSError, ValueError):
+            args = []
+        quoted = " ".join(f"'{a}'" if any(c in a for c in " *'\"") else a for a in args)
+        return f"python -m es_atari {quoted} hydra.run.dir={self.path}".replace("  ", " ")
+
+    def last_checkpoint_note(self) -> str:
+        latest = checkpoint.latest_valid(self.path)
+        where = f"generation {latest['generation']}" if latest else "none yet"
+        return f"the last checkpoint ({where}) is intact. Continue with: {self.resume_command()}"
+
+    @contextlib.contextmanager
+    def outcome_recorded(self) -> Iterator[None]:
+        """Record in status.json how training ended, if it ended by an exception."""
+        try:
+            yield
+        except Interrupted as e:
+            self.set_status(state="interrupted")
+            log.warning("%s", e)
+            raise
+        except BaseException as e:
+            state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
+            self.status["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
+            if state == "failed":
+                self.status["traceback"] = traceback.format_exc()
+            self.set_status(state=state)
+            raise
+
+
+def open_run(
+    run_dir: Path, config: Config, hydra_files: dict[str, str], n_params: int
+) -> RunDir | None:
+    """Start a new run in `run_dir`, or prepare to resume the one it holds; refuse a directory
+    that holds something else. None if the run is already finished under this budget."""
+    if not runlog.is_run_dir(run_dir):
+        _check_writable(run_dir, config, n_params)
+        for name, text in hydra_files.items():
+            runlog.write_text(run_dir / runlog.CONFIG_DIR / name, text)
+        run = RunDir(run_dir, {"generation": -1, "frames": 0, "started": time.time()}, None)
+        run.set_status(state="running")
+        return run
+
+    resume = _resume_point(run_dir, config)
+    status_path = run_dir / runlog.STATUS_FILE
+    status = runlog.read_json(status_path) if status_path.exists() else {}
+    status.setdefault("started", time.time())
+    if status.get("state") == "finished" and budget_met(
+        status.get("generation", -1) + 1, status.get("frames", 0), config
+    ):
+        log.info("%s: already finished at %s frames; not retrained", run_dir, status["frames"])
+        return None
+    logged = runlog.logged_generations(run_dir)
+    if resume is None and logged:
+        # Training from scratch would rewrite progress.csv from generation 0. This is a run
+        # copied without its checkpoints (they are never committed) or with all of them
+        # damaged: its log is all that is left of it.
+        raise runlog.RunDirError(
+            f"run directory {run_dir} has {logged} logged generations but no valid "
+            f"checkpoint in {run_dir / runlog.CHECKPOINT_DIR}; nothing was changed. "
+            "Restore its checkpoints to continue it, or choose another hydra.run.dir"
+        )
+    _check_writable(run_dir, config, n_params)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    runlog.write_text(
+        run_dir / runlog.CONFIG_DIR / f"resumed-{stamp}.yaml", hydra_files["config.yaml"]
+    )
+    log.info("resuming %s from generation %d", run_dir, resume["generation"] if resume else 0)
+    for stale in ("error", "traceback"):
+        status.pop(stale, None)
+    run = RunDir(run_dir, status, resume)
+    run.set_status(state="running", resumed=status.get("resumed", 0) + 1)
+    return run
+
+
+def budget_met(generations_done: int, frames: int, config: Config) -> bool:
+    """Whether a run that has done this much has nothing left to do under the config's budget
+    (a larger budget extends a finished run from its last checkpoint)."""
+    budget = config.budget
+    return frames >= budget.frames or (
+        budget.generations is not None and generations_done >= budget.generations
+    )
+
+
+def write_run_info(run: RunDir, config: Config, game: Any, n_params: int, **extra: Any) -> None:
+    """run.json: what was run, on what, with what (written once, with the VBN batch)."""
+    runlog.write_json(
+        run.path / runlog.RUN_FILE,
+        {
+            "game": game.name,
+            "ale_id": game.ale_id,
+            "n_actions": game.n_actions,
+            "n_params": n_params,
+            "seed": config.seed,
+            "budget": config.budget.name,
+            "backend": config.backend.name,
+            **extra,
+            "versions": versions(),
+            "host": socket.gethostname(),
+            "cpus": os.cpu_count(),
+            "command": sys.argv,
+            "started": run.status["started"],
+        },
+    )
+
+
+def _check_writable(run_dir: Path, config: Config, n_params: int) -> None:
+    """Refuse, before any training, a directory that cannot hold this run's checkpoints."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write-test"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as e:
+        raise runlog.RunDirError(f"run directory {run_dir} is not writable: {e.strerror}") from None
+    env = config.env
+    batch = config.policy.reference_batch_size * env.frame_stack * env.screen_size**2
+    per_checkpoint = 3 * 4 * n_params + batch  # theta and Adam's two moments, float32
+    needed = (config.checkpoint.keep + 1) * per_checkpoint + 4 * n_params + (64 << 20)
+    free = shutil.disk_usage(run_dir).free
+    if free < needed:
+        raise runlog.RunDirError(
+            f"run directory {run_dir} has {free / 2**20:,.0f} MB free; its checkpoints need "
+            f"{needed / 2**20:,.0f} MB (checkpoint.keep={config.checkpoint.keep})"
+        )
+
+
+def _resume_point(run_dir: Path, config: Config) -> dict[str, Any] | None:
+    """For an existing run: refuse a changed config; return its newest valid checkpoint."""
+    saved_path = run_dir / runlog.CONFIG_DIR / "config.yaml"
+    if not saved_path.exists():
+        raise runlog.RunDirError(
+            f"run directory {run_dir} holds files but no .hydra/config.yaml; nothing was "
+            "changed. Choose another hydra.run.dir"
+        )
+    saved = migrate_saved_config(OmegaConf.to_container(OmegaConf.load(saved_path)))
+    differences = checkpoint.config_differences(saved, dataclasses.asdict(config))
+    if differences and not config.resume.allow_config_change:
+        raise runlog.RunDirError(
+            f"run directory {run_dir} holds a run with a different config; nothing was changed. "
+            f"Differing keys: {'; '.join(differences)}. Pass resume.allow_config_change=true "
+            "to continue it anyway, or choose another hydra.run.dir"
+        )
+    if differences:
+        log.warning("resuming with a changed config: %s", "; ".join(differences))
+    return checkpoint.latest_valid(run_dir)
+
+
+class stop_signals:
+    """SIGINT / SIGTERM: the first asks for a stop at the end of the generation (the returned
+    dict gets its number); a second SIGINT raises KeyboardInterrupt at once."""
+
+    def __enter__(self) -> dict[str, int]:
+        self.stop: dict[str, int] = {}
+        self.previous: dict[int, Any] = {}
+
+        def handler(signum: int, _frame: Any) -> None:
+            if self.stop and signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            self.stop["signum"] = signum
+            log.warning(
+                "%s: stopping after this generation with a checkpoint (Ctrl-C again: stop now)",
+                signal.Signals(signum).name,
+            )
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self.previous[sig] = signal.signal(sig, handler)
+        return self.stop
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self.previous.items():
+            signal.signal(sig, old)

@@ -1,0 +1,34 @@
+"""One thread per process, everywhere.
+
+Workers are processes, one per core, so extra BLAS / OpenMP / torch / OpenCV threads would only
+compete for the same cores; and identical thread counts keep every replica's arithmetic
+identical. The environment variables must be set before numpy loads (es_atari/__init__.py sets
+them for this process; `single_threaded_children` forces them for processes it starts); the
+libraries' own switches are set by `pin_threads`, in every process that plays episodes.
+"""
+
+from __future__ import annotations
+
+import os
+
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def default_single_threaded() -> None:
+    """For this process, unless the user chose otherwise (before numpy is imported)."""
+    for name in THREAD_ENV:
+        os.environ.setdefault(name, "1")
+
+
+def single_threaded_children() -> None:
+    """For processes started from here on: inherited by spawned workers before numpy loads."""
+    os.environ.update({name: "1" for name in THREAD_ENV})
+
+
+def pin_threads() -> None:
+    """torch and OpenCV to one thread each, in the calling process."""
+    import cv2
+    import torch
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)

@@ -1,0 +1,163 @@
+"""What goes wrong: a worker that dies or misunderstands, numbers that go non-finite, and old
+run directories that must still load."""
+
+from __future__ import annotations
+
+import functools
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from es_atari import checkpoint, runlog, strategy
+from es_atari.backends import WorkerError, make_backend
+from es_atari.config import load_run_config
+from es_atari.rundir import TrainingStopped
+from es_atari.train import train
+
+from .conftest import ROOT, make_config
+from .test_resume import BASE, rows
+
+
+class Sleeper:
+    """A worker whose tasks take as long as they say; it answers with its task."""
+
+    def __init__(self, tag: str) -> None:
+        self.tag = tag
+
+    def run(self, seconds: float) -> tuple[str, float]:
+        time.sleep(seconds)
+        return self.tag, seconds
+
+
+@pytest.fixture
+def pool():
+    backend = make_backend("pool", functools.partial(Sleeper, "w"), 2)
+    yield backend
+    backend.close()
+
+
+def test_pool_map_keeps_task_order_whatever_finishes_first(pool):
+    tasks = [0.3, 0.0, 0.2, 0.0, 0.1]
+    assert pool.map(tasks) == [("w", t) for t in tasks]
+    assert pool.broadcast("run", 0.0) == [("w", 0.0), ("w", 0.0)]
+
+
+def test_unknown_message_kind_and_unknown_method_are_errors(pool):
+    worker = pool._workers[0]
+    worker.send(("bogus", 1))
+    with pytest.raises(WorkerError, match=r"unknown message kind 'bogus'; valid: run, call, stop"):
+        worker.recv()
+    with pytest.raises(WorkerError, match=r"Sleeper has no method 'nope'"):
+        pool._workers[1].send(("call", "nope"))
+        pool._workers[1].recv()
+
+
+def test_a_killed_worker_is_an_error_naming_it_not_a_hang(pool):
+    victim = pool._workers[1]
+    victim.process.kill()
+    with pytest.raises(WorkerError) as e:
+        pool.map([0.5, 0.5, 0.5])
+    assert str(e.value) == f"worker 1 (pid {victim.process.pid}) died with exit status -9 (SIGKILL)"
+
+
+def _nan_step(adam, grad, params):
+    step, state = strategy_adam_step(adam, grad, params)
+    return np.full_like(step, np.nan), state
+
+
+strategy_adam_step = strategy.adam_step
+
+
+@pytest.mark.parametrize("where", ["update", "return"])
+def test_non_finite_numbers_stop_the_run_before_they_are_checkpointed(tmp_path, monkeypatch, where):
+    from es_atari import replica
+    from es_atari.rollout import run_episode
+
+    d = tmp_path / "run"
+    train(make_config(*BASE, "backend=serial", "budget.generations=1"), d)
+    assert checkpoint.latest_valid(d)["generation"] == 1
+    if where == "update":
+        monkeypatch.setattr(strategy, "adam_step", _nan_step)
+        needle = "generation 1: the update is not finite"
+    else:
+
+        def nan_episode(*args, **kwargs):
+            episode = run_episode(*args, **kwargs)
+            return type(episode)(float("nan"), episode.steps, episode.frames, episode.truncated)
+
+        monkeypatch.setattr(replica, "run_episode", nan_episode)
+        needle = "generation 1: member 0's return is nan; stopped before the update"
+    config = make_config(*BASE, "backend=serial", "budget.generations=3")
+    with pytest.raises(TrainingStopped, match=needle) as e:
+        train(config, d)
+    assert "the last checkpoint (generation 1) is intact" in str(e.value)
+    assert "\n" not in str(e.value)
+    assert checkpoint.checkpoints(d) == [1] and rows(d) == 1
+    with np.load(checkpoint.npz_path(d, 1)) as ckpt:
+        assert np.isfinite(ckpt["theta"]).all()
+    assert runlog.read_json(d / runlog.STATUS_FILE)["state"] == "failed"
+
+
+COMMITTED = sorted((ROOT / "runs").glob("**/.hydra/config.yaml"))
+
+
+@pytest.mark.skipif(not COMMITTED, reason="no committed runs")
+def test_every_committed_run_loads_as_a_typed_config_and_its_log_resumes(tmp_path):
+    """Old run directories are migrated on load (keys added or removed since), not refused."""
+    for config_path in COMMITTED:
+        run_dir = config_path.parent.parent
+        config = load_run_config(run_dir)
+        assert config.game and config.es.pair_starts in ("independent", "shared")
+    old = next(p.parent.parent for p in COMMITTED if (p.parent.parent / "progress.csv").exists())
+    copy = tmp_path / runlog.PROGRESS_FILE
+    copy.write_bytes((old / runlog.PROGRESS_FILE).read_bytes())
+    logged = len(pd.read_csv(copy))
+    progress = runlog.ProgressLog(copy)
+    progress.load(keep_below=logged)  # an older schema's rows are kept, as text
+    before = pd.read_csv(old / runlog.PROGRESS_FILE, dtype=str)
+    progress.append(dict(progress.rows[-1], generation=logged))
+    after = pd.read_csv(copy, dtype=str)
+    assert list(after.columns) == list(runlog.PROGRESS_COLUMNS)
+    kept = [c for c in before.columns if c in runlog.PROGRESS_COLUMNS]
+    pd.testing.assert_frame_equal(after.iloc[:logged][kept], before[kept])
+
+
+def test_old_config_keys_are_migrated(tmp_path):
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.to_container(make_config(*BASE), resolve=True)
+    del cfg["es"]["pair_starts"], cfg["evaluate"]
+    cfg["backend"]["address"] = None  # a key this schema dropped
+    (tmp_path / ".hydra").mkdir()
+    (tmp_path / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+    config = load_run_config(tmp_path, ["evaluate.episodes=3"])
+    assert config.es.pair_starts == "independent" and config.evaluate.episodes == 3
+    assert not hasattr(config.backend, "address")
+
+
+def test_a_run_directory_is_named_in_one_place():
+    """File names of the run directory live in runlog; no other module spells them."""
+    names = [
+        runlog.PROGRESS_FILE,
+        runlog.STATUS_FILE,
+        runlog.EVAL_FILE,
+        runlog.FINAL_THETA_FILE,
+        runlog.REFERENCE_BATCH_FILE,
+    ]
+    for path in (ROOT / "es_atari").rglob("*.py"):
+        if path.name == "runlog.py":
+            continue
+        text = path.read_text()
+        for name in names:
+            assert f'"{name}"' not in text, f"{path.name} spells {name}"
+
+
+def test_thread_pinning_and_noop_draws_are_defined_once():
+    sources = {p: p.read_text() for p in Path(ROOT).glob("[ae]*/**/*.py")}
+    pinning = [p.name for p, t in sources.items() if "OMP_NUM_THREADS" in t]
+    assert pinning == ["threads.py"]
+    draws = [p.name for p, t in sources.items() if "noop_max + 1" in t]
+    assert draws == ["atari.py"]
