@@ -83,12 +83,22 @@ def plot_game(ax, game: str, runs: list[Run], axis: str) -> None:
 
 
 def by_game(runs: list[Run]) -> dict[str, list[Run]]:
-    """The runs each game's curves draw: the same selection as its Table 2 row."""
-    out: dict[str, list[Run]] = {}
+    """The runs each game's curves draw: of the runs behind its Table 2 cells (no pipeline
+    checks), those of the budget with the most mean training frames, one per seed."""
+    groups: dict[tuple[str, str], list[Run]] = {}
     for run in select(runs):
         if len(run.progress):
-            out.setdefault(reference.paper_name(run.game) or run.game, []).append(run)
+            game = reference.paper_name(run.game) or run.game
+            groups.setdefault((game, run.budget), []).append(run)
+    out: dict[str, list[Run]] = {}
+    for (game, _), group in groups.items():
+        if game not in out or _mean_frames(group) > _mean_frames(out[game]):
+            out[game] = group
     return dict(sorted(out.items()))
+
+
+def _mean_frames(runs: list[Run]) -> float:
+    return sum(r.frames for r in runs) / len(runs)
 
 
 def write_figures(runs: list[Run], out: Path) -> list[Path]:

@@ -9,58 +9,92 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
-from analysis import curves, reference, tables
-from analysis.reference import OURS, PAPER_COLUMNS
-from analysis.runs import Run
+from analysis import aggregate_figures, curves, reference, tables
+from analysis.reference import PAPER_COLUMNS
+from analysis.runs import PIPELINE, PROVISIONAL, RESULT, Run, pipeline_checks, select
 
 SIGN_MARK = "†"
 LOGGED_MARK = "*"
+COUNTED_AS = {RESULT: "result", PROVISIONAL: f"provisional ({LOGGED_MARK})", PIPELINE: PIPELINE}
+# Figures this module writes; older ones of these kinds that a new report does not rewrite are
+# stale (a game or budget gone from the runs) and are removed so the page never links them.
+FIGURE_PREFIXES = ("curves_", "grid_", "runs_", "aggregates_", "profile_")
 
 
 def _fmt(x: Any, digits: int = 1) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return ""
-    if isinstance(x, float):
-        return f"{x:,.{digits}f}"
+    if isinstance(x, bool | np.bool_):
+        return str(bool(x))
+    if isinstance(x, int | np.integer):
+        return f"{int(x)}"
+    if isinstance(x, float | np.floating):
+        return f"{float(x):,.{digits}f}"
     return str(x)
 
 
-def _ours_cell(row: pd.Series) -> str:
-    if pd.isna(row[OURS]):
+def _frames(x: Any) -> str:
+    if x is None or pd.isna(x):
         return ""
-    cell = _fmt(row[OURS])
-    if row["ours_seeds"] > 1:
-        cell += f" ± {_fmt(row['ours_std'])}"
-    if not row["ours_from_eval"]:
+    return f"{x / 1e6:,.1f}M" if x >= 1e6 else f"{int(x):,}"
+
+
+def _share(x: Any) -> str:
+    return "" if x is None or pd.isna(x) else f"{100 * x:,.1f}%"
+
+
+def _from_eval(row: pd.Series, budget: str) -> bool:
+    """Whether a cell of ours is a result (not provisional); NaN (no cell) is not."""
+    value = row[f"{tables.ours_column(budget)}_from_eval"]
+    return bool(value) if pd.notna(value) else False
+
+
+def _ours_cell(row: pd.Series, budget: str) -> str:
+    c = tables.ours_column(budget)
+    if pd.isna(row[c]):
+        return ""
+    cell = _fmt(row[c])
+    if row[f"{c}_seeds"] > 1:
+        cell += f" ± {_fmt(row[f'{c}_std'])}"
+    if not _from_eval(row, budget):
         cell += LOGGED_MARK
     return cell
 
 
+def _seeds(row: pd.Series, budget: str) -> str:
+    n = row[f"{tables.ours_column(budget)}_seeds"]
+    return "" if pd.isna(n) else str(int(n))
+
+
 def table2_markdown(table: pd.DataFrame) -> str:
-    labels = [label for label, _ in PAPER_COLUMNS.values()]
-    head = ["game", *labels, "ES (ours)", "seeds", "our budget", "our frames"]
+    budgets = tables.budgets_of(table)
+    head = ["game", *(label for label, _ in PAPER_COLUMNS.values())]
+    for b in budgets:
+        head += [f"ES (ours, {b})", f"seeds ({b})", f"frames ({b})"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for _, row in table.iterrows():
         cells = [row["game"] + (f" {SIGN_MARK}" if isinstance(row["sign_note"], str) else "")]
         for column in PAPER_COLUMNS:
             value = _fmt(row[column])
             cells.append(f"**{value}**" if value and row["best_paper"] == column else value)
-        cells.append(_ours_cell(row))
-        cells.append(str(int(row["ours_seeds"])) if not pd.isna(row["ours_seeds"]) else "")
-        cells.append(row["ours_budget"] if isinstance(row["ours_budget"], str) else "")
-        cells.append(f"{row['ours_frames'] / 1e6:,.2f}M" if not pd.isna(row["ours_frames"]) else "")
+        for b in budgets:
+            frames = row[f"{tables.ours_column(b)}_frames"]
+            cells += [_ours_cell(row, b), _seeds(row, b), _frames(frames)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
 def table2_latex(table: pd.DataFrame) -> str:
+    budgets = tables.budgets_of(table)
     labels = [label for label, _ in PAPER_COLUMNS.values()]
+    ours = [f"ES (ours, {b}) & seeds & frames" for b in budgets]
     lines = [
-        "\\begin{tabular}{l" + "r" * (len(labels) + 2) + "}",
+        "\\begin{tabular}{l" + "r" * (len(labels) + 3 * len(budgets)) + "}",
         "\\toprule",
-        "Game & " + " & ".join(labels) + " & ES (ours) & seeds \\\\",
+        " & ".join(["Game", *labels, *ours]) + " \\\\",
         "\\midrule",
     ]
     for _, row in table.iterrows():
@@ -71,8 +105,9 @@ def table2_latex(table: pd.DataFrame) -> str:
         for column in PAPER_COLUMNS:
             value = _fmt(row[column])
             cells.append(f"\\textbf{{{value}}}" if value and row["best_paper"] == column else value)
-        cells.append(_ours_cell(row).replace("±", "$\\pm$").replace(LOGGED_MARK, "$^*$"))
-        cells.append(str(int(row["ours_seeds"])) if not pd.isna(row["ours_seeds"]) else "")
+        for b in budgets:
+            cell = _ours_cell(row, b).replace("±", "$\\pm$").replace(LOGGED_MARK, "$^*$")
+            cells += [cell, _seeds(row, b), _frames(row[f"{tables.ours_column(b)}_frames"])]
         lines.append(" & ".join(cells) + " \\\\")
     lines += ["\\bottomrule", "\\end{tabular}"]
     return "\n".join(lines) + "\n"
@@ -84,6 +119,51 @@ def _md(df: pd.DataFrame, digits: int = 2) -> str:
     for _, row in df.iterrows():
         lines.append("| " + " | ".join(_fmt(v, digits) for v in row) + " |")
     return "\n".join(lines) + "\n"
+
+
+def beside_paper(table: pd.DataFrame) -> pd.DataFrame:
+    """Each of our scores beside random play and the paper's ES at 1 billion frames: the share
+    of the paper's gain over random that ours reaches, and our share of its frames."""
+    rows = []
+    for b in tables.budgets_of(table):
+        c = tables.ours_column(b)
+        for _, row in table[table[c].notna()].iterrows():
+            rows.append(
+                {
+                    "budget": b,
+                    "game": row["game"],
+                    "ES (ours)": _ours_cell(row, b),
+                    "seeds": _seeds(row, b),
+                    "random (no-op)": row["random_noop"],
+                    "ES FF, 1 hour (paper)": row[tables.PAPER_ES],
+                    "share of paper ES's gain over random": _share(row[f"{c}_share_of_paper_es"])
+                    + ("" if _from_eval(row, b) else LOGGED_MARK),
+                    "our frames": _frames(row[f"{c}_frames"]),
+                    "share of paper's 1e9 frames": _share(row[f"{c}_share_of_paper_frames"]),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def _eval_protocol(run: Run) -> str:
+    """The evaluation a run had (eval.json's protocol), else the one its config sets."""
+    if run.evaluation is not None:
+        p = run.evaluation.get("protocol", {})
+        if "table2" not in p:
+            return "eval.json without a protocol"
+        kind = "Table 2" if p.get("table2") else "shortened"
+    else:
+        p = run.config.get("evaluate", {})
+        kind = "configured; no eval.json yet"
+    max_frames = p.get("max_frames")
+    cap = f"{max_frames:,}-frame cap" if isinstance(max_frames, int) else "no frame cap"
+    return f"{p.get('episodes')} episodes, up to {p.get('noop_max')} no-ops, {cap} ({kind})"
+
+
+def _episode_cap(es: dict[str, Any]) -> str:
+    cap = es.get("episode_cap", {})
+    initial = _fmt(cap.get("initial"))
+    return initial if cap.get("mode", "fixed") == "fixed" else f"{cap.get('mode')}, from {initial}"
 
 
 def _runs_table(runs: list[Run], out: Path) -> pd.DataFrame:
@@ -102,32 +182,55 @@ def _runs_table(runs: list[Run], out: Path) -> pd.DataFrame:
                 "hours": round(run.hours, 2),
                 "score": score,
                 "score from": source,
+                "counted as": COUNTED_AS[run.role],
                 "run": os.path.relpath(run.path, out),
             }
         )
     return pd.DataFrame(rows)
 
 
-def _budgets(runs: list[Run]) -> pd.DataFrame:
-    seen: dict[str, dict[str, Any]] = {}
-    for run in runs:
+def _configs(runs: list[Run]) -> pd.DataFrame:
+    """One row per distinct resolved config (the one each run ended under) within a budget
+    name, with the runs that used it and the frames each actually trained."""
+    groups: dict[tuple[str, ...], list[Run]] = {}
+    for run in sorted(runs, key=lambda r: (r.budget, r.game, r.seed, str(r.path))):
         es = run.config.get("es", {})
         budget = run.config.get("budget", {})
-        seen.setdefault(
+        key = (
             run.budget,
-            {
-                "budget": run.budget,
-                "frames": budget.get("frames"),
-                "generations": budget.get("generations"),
-                "population": es.get("population"),
-                "sigma": es.get("sigma"),
-                "learning rate": es.get("learning_rate"),
-                "episode cap (steps)": es.get("episode_cap", {}).get("initial"),
-                "eval episodes": run.config.get("evaluate", {}).get("episodes"),
-                "eval frame cap": run.config.get("evaluate", {}).get("max_frames"),
-            },
+            _frames(budget.get("frames")),
+            _fmt(budget.get("generations")),
+            _fmt(es.get("population")),
+            f"{es.get('sigma'):g}" if es.get("sigma") is not None else "",
+            f"{es.get('learning_rate'):g}" if es.get("learning_rate") is not None else "",
+            _episode_cap(es),
+            _eval_protocol(run),
         )
-    return pd.DataFrame(list(seen.values()))
+        groups.setdefault(key, []).append(run)
+    rows = []
+    for key, group in groups.items():
+        names = [f"{reference.paper_name(r.game) or r.game} s{r.seed}" for r in group]
+        frames = [r.frames for r in group]
+        used = (
+            ", ".join(_frames(f) for f in frames)
+            if len(group) <= 4  # beyond a few runs a list is unreadable: the range
+            else f"{_frames(min(frames))} to {_frames(max(frames))}"
+        )
+        rows.append(
+            {
+                "budget": key[0],
+                "runs": ", ".join(names),
+                "frames used": used,
+                "budget.frames": key[1],
+                "generations": key[2],
+                "population": key[3],
+                "sigma": key[4],
+                "learning rate": key[5],
+                "episode cap (steps)": key[6],
+                "evaluation": key[7],
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def _versions(runs: list[Run]) -> dict[str, list[str]]:
@@ -138,31 +241,81 @@ def _versions(runs: list[Run]) -> dict[str, list[str]]:
     return {k: sorted(v) for k, v in sorted(out.items())}
 
 
+def _pipeline_table(checks: list[Run], out: Path) -> pd.DataFrame:
+    rows = []
+    for run in checks:
+        score, _ = run.score()
+        rows.append(
+            {
+                "game": reference.paper_name(run.game) or run.game,
+                "budget": run.budget,
+                "seed": run.seed,
+                "state": run.state,
+                "frames": _frames(run.frames),
+                "score": score,
+                "evaluation": _eval_protocol(run),
+                "why not a result": run.role_and_reason()[1],
+                "run": os.path.relpath(run.path, out),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _aggregate_md(budget: str, agg: dict[str, Any]) -> str:
+    ours, paper = aggregate_figures.labels(budget)
+    rows = []
+    for name in aggregate_figures.METRIC_LABELS:
+        for label, est in ((ours, agg), (paper, agg["paper_es_same_games"])):
+            ci = est[name]["ci95"]
+            rows.append(
+                {
+                    "statistic": aggregate_figures.METRIC_LABELS[name],
+                    "column": label,
+                    "value": est[name]["value"],
+                    "95% CI low": ci[0] if ci else None,
+                    "95% CI high": ci[1] if ci else None,
+                }
+            )
+    return _md(pd.DataFrame(rows), 3)
+
+
+def _remove_stale_figures(figures: Path, written: set[Path]) -> None:
+    for path in figures.glob("*"):
+        stale = path.suffix in {".png", ".svg"} and path.name.startswith(FIGURE_PREFIXES)
+        if stale and path not in written:
+            path.unlink()
+
+
 def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     figures = out / "figures"
     table = tables.table2(runs)
+    budgets = tables.budgets_of(table)
     table.to_csv(out / "table2.csv", index=False)
     (out / "table2.md").write_text(table2_markdown(table))
     (out / "table2.tex").write_text(table2_latex(table))
     runs_df = _runs_table(runs, out)
     runs_df.to_csv(out / "runs.csv", index=False)
-    paper_es = tables.win_loss(table, "es_ff_1hour")
-    ours = (
-        tables.win_loss(table.assign(**{"ours_vs": table[OURS]}), OURS)
-        if len(table[OURS].dropna())
-        else pd.DataFrame()
-    )
+    paper_es = tables.win_loss(table, tables.PAPER_ES)
+    ours_vs = {b: tables.ours_win_loss(table, b) for b in budgets}
     normalised = tables.normalised_columns(table)
     normalised.to_csv(out / "human_normalised.csv", index=False)
-    norm_summary = tables.normalised_summary(normalised)
+    norm_summary = tables.normalised_summary(normalised, budgets)
     aggregate = tables.aggregate_with_ci(runs, reps=reps)
+    checks = pipeline_checks(runs)
     written = curves.write_figures(runs, figures)
+    compared = curves.write_run_comparison(runs, figures)
+    agg_figures = aggregate_figures.write_aggregate_figures(runs, aggregate, figures, reps)
+    _remove_stale_figures(
+        figures, {*written, *compared, *(p for ps in agg_figures.values() for p in ps)}
+    )
     summary = {
         "paper_es_vs": paper_es.to_dict("records"),
-        "ours_vs": ours.to_dict("records") if len(ours) else [],
+        "budgets": budgets,
+        "ours_vs": {b: df.to_dict("records") for b, df in ours_vs.items()},
         "human_normalised": norm_summary.to_dict("records"),
         "ours_aggregate": aggregate,
+        "pipeline_checks": _pipeline_table(checks, out).to_dict("records"),
         "runs": len(runs),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
@@ -174,33 +327,56 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
         "directories. Regenerate it at any time with the same command; it reads run "
         "directories only.\n"
     )
-    most_frames = max((run.frames for run in runs), default=0)
-    md.append(
-        "**Read our column for what it is**: our scores come from the runs listed below, "
-        f"of {most_frames / 1e6:,.1f}M training frames at most (their `frames` column); the "
-        "paper's ES FF column is 1 billion frames per game on 720 CPUs.\n"
-    )
+    behind = select(runs)
+    if behind:
+        most = max(run.score_frames for run in behind)
+        md.append(
+            "**Read our columns for what they are**: one per budget, each from the runs listed "
+            f"below, of {most / 1e6:,.1f}M training frames at most (the `frames` columns; each "
+            "game's share of the paper's frames is in the table after Table 2); the paper's "
+            "ES FF column is 1 billion frames per game on 720 CPUs. Pipeline checks (smoke "
+            "budget, shortened evaluation) are listed in their own section and counted nowhere.\n"
+        )
+    else:
+        md.append("**No results yet**: no run outside the pipeline checks.\n")
     md.append("## Runs\n")
     md.append(_md(runs_df) if len(runs_df) else "No runs found.\n")
     states = runs_df["state"].value_counts().to_dict() if len(runs_df) else {}
+    roles = runs_df["counted as"].value_counts().to_dict() if len(runs_df) else {}
     md.append(
         f"States: {', '.join(f'{k}: {v}' for k, v in states.items()) or 'none'}. "
-        "Unfinished and failed runs are listed and their curves drawn; their score is the "
-        "last logged evaluation of the unperturbed theta, marked `*` in Table 2.\n"
+        f"Counted as: {', '.join(f'{k}: {v}' for k, v in roles.items()) or 'none'}. "
+        "A result has a Table 2 evaluation; a provisional score is the last logged evaluation "
+        "of the unperturbed theta of a run without one (unfinished or failed runs: listed, "
+        f"curves drawn, marked `{LOGGED_MARK}` in Table 2, counted nowhere); a pipeline check "
+        "is a smoke-budget run or one evaluated under a shortened protocol.\n"
     )
     md.append("## Table 2, reproduced\n")
     md.append(
-        "The paper's five columns (signed; see the caveats below) and ours: the mean of "
-        "the Table 2 evaluation (`eval.json`: 10 episodes, up to 30 no-ops, 108,000-frame "
-        f"cap, final theta) over seeds, ± the standard deviation across seeds; `{LOGGED_MARK}` "
-        "marks a score taken from the last logged evaluation instead (unfinished runs, or "
-        "runs whose evaluation used a shortened protocol, like the smoke budget's). A game's row "
-        "uses the runs of its largest budget. Bold: the best of the paper's five "
-        f"columns, recomputed from the signed values. `{SIGN_MARK}`: the HyperNEAT and A2C "
-        "FF signs of this game could not be verified (reference/README.md). Games we have "
-        "not run are blank. Also as [CSV](table2.csv) and [LaTeX](table2.tex).\n"
+        "The paper's five columns (signed; see the caveats below) and ours, one column per "
+        "budget with the seeds and the training frames behind each cell (the mean over seeds; "
+        "a budget's games can differ in frames and config: see Protocol, budgets and "
+        "versions). Ours: the mean of the Table 2 evaluation (`eval.json`: 10 episodes, up to "
+        "30 no-ops, 108,000-frame cap, final theta) over seeds, ± the standard deviation across "
+        f"seeds; `{LOGGED_MARK}` marks a provisional score (the last logged evaluation, under "
+        "the training episode cap) where no run of that game and budget has a Table 2 "
+        "evaluation yet; it is not counted below. Bold: the best of the paper's five columns, "
+        f"recomputed from the signed values. `{SIGN_MARK}`: the HyperNEAT and A2C FF signs of "
+        "this game could not be verified (reference/README.md). Games we have not run are "
+        "blank. Also as [CSV](table2.csv) and [LaTeX](table2.tex).\n"
     )
     md.append(table2_markdown(table))
+    beside = beside_paper(table)
+    if len(beside):
+        md.append("### Our scores beside random play and the paper's ES\n")
+        md.append(
+            "Share of the paper ES's gain over random: (ours - random) / (paper ES - random), "
+            "with the no-op random score; it equals our human-normalised score over the paper "
+            "ES's (the human score cancels), so 100% is the paper's ES at 1 billion frames and "
+            "0% is random play (blank where the paper's ES is no better than random). Share of "
+            "the paper's frames: our training frames / 1e9.\n"
+        )
+        md.append(_md(beside, 1))
     md.append("## Summary\n")
     md.append(
         "The paper's ES FF 1 hour column against the others, on the 50 rows (a check of "
@@ -208,43 +384,64 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
         "on these 50 rows it is 22 and 28):\n"
     )
     md.append(_md(paper_es, 0))
-    if len(ours):
-        md.append("Our ES against each paper column, on the games we ran:\n")
-        md.append(_md(ours, 0))
+    for b, df in ours_vs.items():
+        n = int(tables.counted(table, b).notna().sum())
+        md.append(f"Our ES ({b} budget) against each paper column, on its {n} counted game(s):\n")
+        md.append(_md(df, 0))
     md.append(
         "Human-normalised scores, (score - random) / (human - random), each column with "
         "its own protocol's Random/Human pair (DQN and A3C FF: human starts; ES FF, A2C FF "
-        "and ours: no-op starts; HyperNEAT's protocol is neither and uses the no-op pair). "
+        "and ours: no-op starts; HyperNEAT's protocol is neither and uses the no-op pair); "
+        "ours per budget on its counted games, beside the paper's ES on the same games. "
         "Video Pinball's no-op random score is 16,256.9 (dqn_zoo); its human-random span is "
         "small, so its normalised scores are extreme. Per game: "
         "[human_normalised.csv](human_normalised.csv).\n"
     )
     md.append(_md(norm_summary))
-    if aggregate:
+    for b, agg in aggregate.items():
+        games = agg["games"]
+        runs_each = ", ".join(f"{g} {n}" for g, n in agg["runs_per_game"].items())
+        if agg["interval"]:
+            how = (
+                f"{agg['interval']} ({agg['reps']:,} resamples: the games drawn with "
+                "replacement, then each drawn game's runs; rliable's metrics)"
+            )
+        else:
+            how = (
+                f"no interval: fewer than {tables.MIN_GAMES_FOR_INTERVAL} games, too few for a "
+                "bootstrap over games to mean anything"
+            )
         md.append(
-            f"Our runs, aggregated over {len(aggregate['games'])} game(s) with "
-            f"{aggregate['runs_per_game']} run(s) each (human-normalised, no-op pair; 95% "
-            f"stratified bootstrap confidence intervals, {aggregate['reps']:,} resamples, "
-            "rliable):\n"
+            f"Aggregates, {b} budget: {len(games)} game(s), runs per game: {runs_each}; "
+            "every game scored by the mean of its runs (the "
+            f"Table 2 cell), human-normalised with the no-op pair; {how}:\n"
         )
-        agg = pd.DataFrame(
-            [
-                {
-                    "statistic": name,
-                    "value": aggregate[name]["value"],
-                    "95% CI low": aggregate[name]["ci95"][0],
-                    "95% CI high": aggregate[name]["ci95"][1],
-                }
-                for name in ("median", "mean", "iqm")
-            ]
+        md.append(_aggregate_md(b, agg))
+        for path in agg_figures.get(b, []):
+            if path.suffix == ".png":
+                md.append(f"![{path.stem}](figures/{path.name})\n")
+        if b in agg_figures:
+            md.append(
+                "Figures drawn with rliable's `plot_interval_estimates` and "
+                "`plot_performance_profiles` from the numbers above (SVG beside each PNG).\n"
+            )
+    md.append("## Pipeline checks\n")
+    if checks:
+        md.append(
+            "Runs that show the pipeline works end to end and are no result: smoke-budget runs "
+            "(a few generations of short episodes) and runs evaluated under a shortened "
+            "protocol. They are not in Table 2, the counts or the aggregates.\n"
         )
-        md.append(_md(agg, 3))
+        md.append(_md(_pipeline_table(checks, out)))
+    else:
+        md.append("None among these runs.\n")
     md.append("## Learning curves\n")
     md.append(
         "The unperturbed theta's score (`eval_return_mean`, a few episodes per generation, "
         "training episode cap) and the population's mean return, against training frames "
-        "and wall-clock hours; seeds as a min-max band; the dashed line is the paper's ES FF "
-        "1 hour score at 1 billion frames.\n"
+        "and wall-clock hours, for each game's runs behind Table 2 (the budget with the most "
+        "frames); seeds as a min-max band; the dashed line is the paper's ES FF 1 hour score "
+        "at 1 billion frames.\n"
     )
     for path in written:
         if path.suffix == ".png" and path.stem.startswith("grid_"):
@@ -252,13 +449,13 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
     for path in written:
         if path.suffix == ".png" and path.stem.startswith("curves_"):
             md.append(f"![{path.stem}](figures/{path.name})\n")
-    compared = [p for p in curves.write_run_comparison(runs, figures) if p.suffix == ".png"]
-    if compared:
+    compared_png = [p for p in compared if p.suffix == ".png"]
+    if compared_png:
         md.append(
-            "Every run of a game, one line each, whatever its budget (the plots above show "
-            "only the runs behind Table 2):\n"
+            "Every run of a game, one line each, whatever its budget, pipeline checks included "
+            "(the plots above show only the runs behind Table 2):\n"
         )
-        md.extend(f"![{path.stem}](figures/{path.name})\n" for path in compared)
+        md.extend(f"![{path.stem}](figures/{path.name})\n" for path in compared_png)
     md.append("## Protocol, budgets and versions\n")
     md.append(
         "Training: OpenAI-ES with antithetic sampling, centered ranks, Adam and weight "
@@ -266,9 +463,16 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
         "project README). Evaluation: `python -m es_atari.evaluate`, the protocol recorded "
         "in each run's `eval.json`.\n"
     )
-    budgets = _budgets(runs)
-    if len(budgets):
-        md.append(_md(budgets, 3))
+    configs = _configs(runs)
+    if len(configs):
+        md.append(
+            "One row per distinct resolved config under a budget name (each run's "
+            "`.hydra/config.yaml`, or its last `resumed-*.yaml`), with the runs that used it: "
+            "`frames used` is what each trained (in the order of `runs`), `budget.frames` the "
+            "limit it ran under, `generations` a limit where set; `evaluation` is the protocol "
+            "in its `eval.json`, or the configured one where it has none.\n"
+        )
+        md.append(_md(configs))
     versions = _versions(runs)
     if versions:
         md.append(

@@ -12,6 +12,14 @@ import pandas as pd
 import yaml
 
 STALE_AFTER_S = 3600.0  # a "running" run silent for longer is shown as stale
+# Budgets that exist to show the pipeline works (conf/budget/smoke.yaml: 3 generations, a shortened
+# evaluation): their runs are never results, whatever their eval.json says.
+PIPELINE_BUDGETS = frozenset({"smoke"})
+
+# What a run counts as in the report (Run.role).
+RESULT = "result"  # a Table 2 evaluation (eval.json, protocol.table2): counted everywhere
+PROVISIONAL = "provisional"  # no eval.json yet: shown in Table 2, marked, never counted
+PIPELINE = "pipeline check"  # smoke budget or shortened evaluation: its own section only
 
 
 @dataclass
@@ -35,6 +43,34 @@ class Run:
     @property
     def hours(self) -> float:
         return float(self.progress["wall_s"].iloc[-1]) / 3600 if len(self.progress) else 0.0
+
+    @property
+    def score_frames(self) -> int:
+        """The training frames behind the score: those of the evaluated theta (eval.json's
+        training_frames; a run extended after its evaluation has more), else the run's."""
+        if self.evaluation is not None and self.evaluation.get("training_frames") is not None:
+            return int(self.evaluation["training_frames"])
+        return self.frames
+
+    @property
+    def table2_protocol(self) -> bool:
+        return bool((self.evaluation or {}).get("protocol", {}).get("table2"))
+
+    @property
+    def role(self) -> str:
+        return self.role_and_reason()[0]
+
+    def role_and_reason(self) -> tuple[str, str]:
+        """RESULT, PROVISIONAL or PIPELINE, and why, in words for the report."""
+        if self.budget in PIPELINE_BUDGETS:
+            return PIPELINE, f"{self.budget} budget: a pipeline check, not a learning run"
+        if self.evaluation is not None:
+            if self.table2_protocol:
+                return RESULT, "Table 2 evaluation"
+            if "table2" not in self.evaluation.get("protocol", {}):
+                return PIPELINE, "eval.json records no protocol: not known to be Table 2's"
+            return PIPELINE, "evaluation under a shortened protocol (eval.json protocol.table2)"
+        return PROVISIONAL, "no Table 2 evaluation yet"
 
     def score(self) -> tuple[float | None, str]:
         """The Table 2 score: eval.json's mean, else the last logged eval_return_mean."""
@@ -113,23 +149,22 @@ def load_runs(paths: list[Path]) -> list[Run]:
 
 
 def select(runs: list[Run]) -> list[Run]:
-    """The runs behind a game's Table 2 row and curves: those of its largest budget (most mean
-    training frames), one per seed (the one with most frames when a seed appears twice)."""
+    """The runs behind Table 2's columns of ours: pipeline checks left out, then one run per game,
+    budget and seed (when a seed appears twice: a result before a provisional score, then the
+    most training frames behind the score), sorted by game, budget and seed."""
     from analysis.reference import paper_name
 
     best: dict[tuple[str, str, int], Run] = {}
     for run in runs:
+        if run.role == PIPELINE:
+            continue
         k = (paper_name(run.game) or run.game, run.budget, run.seed)
-        if k not in best or run.frames > best[k].frames:
+        rank = (run.role == RESULT, run.score_frames)
+        if k not in best or rank > (best[k].role == RESULT, best[k].score_frames):
             best[k] = run
-    by_budget: dict[tuple[str, str], list[Run]] = {}
-    for (game, budget, _), run in best.items():
-        by_budget.setdefault((game, budget), []).append(run)
-    chosen: dict[str, list[Run]] = {}
-    for (game, _), group in by_budget.items():
-        mean_frames = sum(r.frames for r in group) / len(group)
-        if game not in chosen or mean_frames > sum(r.frames for r in chosen[game]) / len(
-            chosen[game]
-        ):
-            chosen[game] = group
-    return [run for game in sorted(chosen) for run in sorted(chosen[game], key=lambda r: r.seed)]
+    return [best[k] for k in sorted(best)]
+
+
+def pipeline_checks(runs: list[Run]) -> list[Run]:
+    """The runs that show the pipeline works and are no result (Run.role == PIPELINE)."""
+    return [run for run in runs if run.role == PIPELINE]

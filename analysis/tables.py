@@ -1,18 +1,51 @@
-"""Table 2 reproduced, the win/loss counts, and human-normalised scores."""
+"""Table 2 reproduced, the win/loss counts, and human-normalised scores.
+
+Ours: one column per budget. A cell is the mean over seeds of the game's runs with a Table 2
+evaluation (results); a game whose runs have none yet shows their last logged score instead,
+marked provisional, and is counted nowhere. Pipeline checks (smoke budget, shortened evaluation)
+never reach these tables (analysis.runs.select). Every count and aggregate uses `counted`, the
+results only, so that each table draws on the same numbers.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
 
 from analysis import reference
-from analysis.reference import OURS, PAPER_COLUMNS
-from analysis.runs import Run, select
+from analysis.reference import PAPER_COLUMNS
+from analysis.runs import RESULT, Run, select
+
+PAPER_ES = "es_ff_1hour"
+PAPER_FRAMES = 1e9  # the paper's ES FF column: 1 billion training frames per game
+# Below this many games a bootstrap over games says next to nothing (with 2 games its interval
+# is the two values): no interval is given.
+MIN_GAMES_FOR_INTERVAL = 3
+INTERVAL_METHOD = "95% CI, percentile bootstrap over games and runs"
+
+
+def ours_column(budget: str) -> str:
+    return f"ours_{budget}"
 
 
 def our_scores(runs: list[Run]) -> pd.DataFrame:
-    """One row per selected run (analysis.runs.select: a game's largest budget, one run per
-    seed) with its Table 2 score and where it came from."""
+    """One row per selected run (analysis.runs.select: no pipeline checks, one run per game,
+    budget and seed) with its score, where it came from, and whether it is a result."""
+    columns = [
+        "game",
+        "known_game",
+        "seed",
+        "budget",
+        "state",
+        "role",
+        "score",
+        "source",
+        "frames",
+        "hours",
+        "path",
+    ]
     rows = []
     for run in select(runs):
         game = reference.paper_name(run.game)
@@ -24,51 +57,81 @@ def our_scores(runs: list[Run]) -> pd.DataFrame:
                 "seed": run.seed,
                 "budget": run.budget,
                 "state": run.state,
+                "role": run.role,
                 "score": score,
                 "source": source,
-                "frames": run.frames,
+                "frames": run.score_frames,  # of the evaluated theta
                 "hours": run.hours,
                 "path": str(run.path),
             }
         )
-    columns = [
-        "game",
-        "known_game",
-        "seed",
-        "budget",
-        "state",
-        "score",
-        "source",
-        "frames",
-        "hours",
-        "path",
-    ]
     return pd.DataFrame(rows, columns=columns)
 
 
+def cell_scores(scores: pd.DataFrame) -> pd.DataFrame:
+    """The runs behind each (game, budget) cell of Table 2: its results, or, where it has none,
+    its provisional scores."""
+    s = scores[scores["known_game"] & scores["score"].notna()]
+    if s.empty:
+        return s
+    has_result = s.groupby(["game", "budget"])["role"].transform(lambda r: (r == RESULT).any())
+    return s[(s["role"] == RESULT) | ~has_result.astype(bool)]
+
+
+def budget_order(cells: pd.DataFrame) -> list[str]:
+    """The budgets with a cell in Table 2 (cell_scores), fewest mean training frames first."""
+    return list(cells.groupby("budget")["frames"].mean().sort_values(kind="stable").index)
+
+
+def budgets_of(table: pd.DataFrame) -> list[str]:
+    """The budgets with a column of ours in `table`, in the table's order."""
+    head, tail = "ours_", "_from_eval"
+    return [
+        c[len(head) : -len(tail)] for c in table.columns if c.startswith(head) and c.endswith(tail)
+    ]
+
+
 def table2(runs: list[Run]) -> pd.DataFrame:
-    """The paper's 50 rows, its five signed columns, and ours: mean and spread over seeds."""
-    paper = reference.table2().copy()
-    scores = our_scores(runs)
-    scored = scores[scores["known_game"] & scores["score"].notna()]
-    grouped = scored.groupby("game")
-    ours = pd.DataFrame(
-        {
-            OURS: grouped["score"].mean(),
-            "ours_std": grouped["score"].std(ddof=1),
-            "ours_min": grouped["score"].min(),
-            "ours_max": grouped["score"].max(),
-            "ours_seeds": grouped["score"].count(),
-            "ours_frames": grouped["frames"].mean(),
-            "ours_from_eval": grouped["source"].agg(lambda s: bool((s == "eval.json").all())),
-            "ours_budget": grouped["budget"].first(),
-        }
-    )
-    table = paper.merge(ours, how="left", left_on="game", right_index=True)
+    """The paper's 50 rows and five signed columns, the no-op random score, and per budget
+    (fewest mean training frames first) ours: mean, spread and count over seeds, the frames
+    behind it, and the share of the paper's ES it reaches."""
+    table = reference.table2().copy()
+    table["random_noop"] = table["game"].map(reference.random_human("noop")["random"])
+    used = cell_scores(our_scores(runs))
+    for budget in budget_order(used):
+        c = ours_column(budget)
+        grouped = used[used["budget"] == budget].groupby("game")
+        block = pd.DataFrame(
+            {
+                c: grouped["score"].mean(),
+                f"{c}_std": grouped["score"].std(ddof=1),
+                f"{c}_min": grouped["score"].min(),
+                f"{c}_max": grouped["score"].max(),
+                f"{c}_seeds": grouped["score"].count(),
+                f"{c}_frames": grouped["frames"].mean(),
+                f"{c}_from_eval": grouped["role"].agg(lambda r: bool((r == RESULT).all())),
+            }
+        )
+        table = table.merge(block, how="left", left_on="game", right_index=True)
+        table[f"{c}_share_of_paper_es"] = share_of_paper_es(table, table[c])
+        table[f"{c}_share_of_paper_frames"] = table[f"{c}_frames"] / PAPER_FRAMES
     columns = list(PAPER_COLUMNS)
     table["best_paper"] = table[columns].idxmax(axis=1, skipna=True)  # from the signed values
-    table["ours_beats_best"] = table[OURS] > table[columns].max(axis=1)
     return table
+
+
+def share_of_paper_es(table: pd.DataFrame, ours: pd.Series) -> pd.Series:
+    """(ours - random) / (paper ES - random), no-op random: the share of the paper's ES gain over
+    random play that ours reaches; equal to our human-normalised score over the paper ES's.
+    Undefined (blank) where the paper's ES scores no better than random."""
+    gain = table[PAPER_ES] - table["random_noop"]
+    return ((ours - table["random_noop"]) / gain).where(gain > 0)
+
+
+def counted(table: pd.DataFrame, budget: str) -> pd.Series:
+    """A budget's column of ours with the provisional cells blanked: what every count uses."""
+    c = ours_column(budget)
+    return table[c].where(table[f"{c}_from_eval"].eq(True))
 
 
 def win_loss(table: pd.DataFrame, column: str) -> pd.DataFrame:
@@ -90,23 +153,34 @@ def win_loss(table: pd.DataFrame, column: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def ours_win_loss(table: pd.DataFrame, budget: str) -> pd.DataFrame:
+    """win_loss of a budget's results (provisional cells left out)."""
+    c = ours_column(budget)
+    return win_loss(table.assign(**{c: counted(table, budget)}), c)
+
+
 def normalised_columns(table: pd.DataFrame) -> pd.DataFrame:
-    """Human-normalised score of every column, each with its own protocol's Random/Human pair
-    (ours: no-op starts, as our evaluation)."""
+    """Human-normalised score of every column, each with its own protocol's Random/Human pair;
+    ours (results only, per budget) with the no-op pair, as our evaluation uses no-op starts."""
     out = pd.DataFrame({"game": table["game"]})
-    for column, (_, protocol) in [*PAPER_COLUMNS.items(), (OURS, ("ours", "noop"))]:
-        protocol = protocol[1] if isinstance(protocol, tuple) else protocol
+    values = {column: (table[column], protocol) for column, (_, protocol) in PAPER_COLUMNS.items()}
+    for budget in budgets_of(table):
+        values[ours_column(budget)] = (counted(table, budget), "noop")
+    for column, (scores, protocol) in values.items():
         out[column] = [
             reference.normalise(s, g, protocol) if pd.notna(s) else np.nan
-            for g, s in zip(table["game"], table[column], strict=True)
+            for g, s in zip(table["game"], scores, strict=True)
         ]
     return out
 
 
-def normalised_summary(normalised: pd.DataFrame) -> pd.DataFrame:
+def normalised_summary(normalised: pd.DataFrame, budgets: list[str]) -> pd.DataFrame:
+    """Median and mean of each column's normalised scores on the games it has; per budget ours,
+    and the paper's ES on the same games (the fair comparison)."""
     rows = []
-    for column, (label, protocol) in [*PAPER_COLUMNS.items(), (OURS, ("ES (ours)", "noop"))]:
-        values = normalised[column].dropna()
+
+    def row(label: str, protocol: str, values: pd.Series) -> None:
+        values = values.dropna()
         rows.append(
             {
                 "column": label,
@@ -116,44 +190,127 @@ def normalised_summary(normalised: pd.DataFrame) -> pd.DataFrame:
                 "mean": float(values.mean()) if len(values) else np.nan,
             }
         )
+
+    for column, (label, protocol) in PAPER_COLUMNS.items():
+        row(label, protocol, normalised[column])
+    for budget in budgets:
+        ours = normalised[ours_column(budget)]
+        row(f"ES (ours, {budget})", "noop", ours)
+        label = f"{PAPER_COLUMNS[PAPER_ES][0]} (paper), same games"
+        row(label, PAPER_COLUMNS[PAPER_ES][1], normalised[PAPER_ES].where(ours.notna()))
     return pd.DataFrame(rows)
 
 
-def aggregate_with_ci(runs: list[Run], reps: int = 2000, seed: int = 0) -> dict | None:
-    """Median, mean and interquartile mean of our human-normalised scores, with 95% stratified
-    bootstrap confidence intervals (rliable; Agarwal et al. 2021). rliable needs the same number
-    of runs on every game: the first k seeds of each game are used, k the smallest count."""
-    scores = our_scores(runs)
-    scores = scores[scores["known_game"] & scores["score"].notna()]
-    if scores.empty:
-        return None
-    per_game = {g: df.sort_values("seed") for g, df in scores.groupby("game")}
-    k = min(len(df) for df in per_game.values())
-    names = sorted(per_game)
-    matrix = np.array(
-        [[reference.normalise(s, g, "noop") for s in per_game[g]["score"].iloc[:k]] for g in names]
-    ).T  # (runs, games)
+def metrics() -> dict[str, Callable[[np.ndarray], float]]:
+    """rliable's aggregate metrics, in the order of its figures; each takes (runs, games)."""
+    from rliable import metrics as m  # here, not at the top: rliable is slow to import
 
-    from rliable import library as rly
-    from rliable import metrics
-
-    def aggregates(x):
-        return np.array(
-            [metrics.aggregate_median(x), metrics.aggregate_mean(x), metrics.aggregate_iqm(x)]
-        )
-
-    np.random.seed(seed)  # noqa: NPY002  (rliable draws from numpy's global generator)
-    point, interval = rly.get_interval_estimates({"ours": matrix}, aggregates, reps=reps)
-    labels = ("median", "mean", "iqm")
     return {
-        "games": names,
-        "runs_per_game": k,
-        "reps": reps,
-        **{
-            name: {
-                "value": float(point["ours"][i]),
-                "ci95": [float(interval["ours"][0][i]), float(interval["ours"][1][i])],
-            }
-            for i, name in enumerate(labels)
-        },
+        "median": m.aggregate_median,
+        "iqm": m.aggregate_iqm,
+        "mean": m.aggregate_mean,
+        "optimality_gap": m.aggregate_optimality_gap,
     }
+
+
+def bootstrap_games_and_runs(
+    per_game: list[np.ndarray], reps: int, rng: np.random.Generator
+) -> np.ndarray:
+    """(reps, games) resampled game scores: each row draws the games with replacement, then each
+    drawn game's runs with replacement, and holds the mean of each drawn game's runs. rliable's
+    stratified bootstrap resamples runs within games only, so with one run per game its interval
+    has zero width; drawing the games too gives the spread a new set of games would show."""
+    n = len(per_game)
+    drawn = rng.integers(n, size=(reps, n))
+    out = np.empty((reps, n))
+    for i, runs in enumerate(per_game):
+        where = drawn == i
+        k = len(runs)
+        out[where] = runs[rng.integers(k, size=(int(where.sum()), k))].mean(axis=1)
+    return out
+
+
+def _estimates(per_game: list[np.ndarray], reps: int, rng: np.random.Generator) -> dict:
+    """Point estimates on the per-game means (the Table 2 cells) and, from enough games,
+    bootstrap intervals of the same statistics."""
+    point = np.array([runs.mean() for runs in per_game])[None, :]  # (1, games)
+    boot = (
+        bootstrap_games_and_runs(per_game, reps, rng)
+        if len(per_game) >= MIN_GAMES_FOR_INTERVAL
+        else None
+    )
+    out = {}
+    for name, fn in metrics().items():
+        ci = None
+        if boot is not None:
+            values = np.array([fn(row[None, :]) for row in boot])
+            ci = [float(v) for v in np.percentile(values, [2.5, 97.5])]
+        out[name] = {"value": float(fn(point)), "ci95": ci}
+    return out
+
+
+def normalised_results(runs: list[Run]) -> dict[str, dict[str, np.ndarray]]:
+    """Per budget (Table 2's order), per game: the human-normalised scores (no-op pair) of its
+    result runs, the numbers behind Table 2's counted cells."""
+    cells = cell_scores(our_scores(runs))
+    used = cells[cells["role"] == RESULT]
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for budget in budget_order(cells):
+        if not (used["budget"] == budget).any():
+            continue  # provisional scores only: nothing to count
+        games = used[used["budget"] == budget].groupby("game")
+        out[budget] = {
+            g: np.array([reference.normalise(s, g, "noop") for s in games.get_group(g)["score"]])
+            for g in sorted(games.groups)
+        }
+    return out
+
+
+def paper_es_normalised(games: list[str]) -> dict[str, np.ndarray]:
+    """The paper's ES FF scores, normalised with the no-op pair, as one run per game."""
+    paper = reference.table2().set_index("game")[PAPER_ES]
+    return {
+        g: np.array([reference.normalise(paper[g], g, "noop")])
+        for g in games
+        if pd.notna(paper.get(g))
+    }
+
+
+def aggregate_with_ci(runs: list[Run], reps: int = 2000, seed: int = 0) -> dict[str, dict]:
+    """Per budget: median, IQM, mean and optimality gap of our human-normalised results (no-op
+    pair) over games, each game the mean of its runs (so the same numbers as Table 2 and the
+    normalised summary), with 95% percentile intervals from a bootstrap over games and runs
+    (none below MIN_GAMES_FOR_INTERVAL games); and the same for the paper's ES on those games
+    (one published score per game: a bootstrap over games)."""
+    out: dict[str, dict] = {}
+    for budget, results in normalised_results(runs).items():
+        rng = np.random.default_rng(seed)
+        names = list(results)
+        per_game = list(results.values())
+        paper = paper_es_normalised(names)
+        out[budget] = {
+            "games": names,
+            "runs_per_game": {g: len(v) for g, v in zip(names, per_game, strict=True)},
+            "reps": reps,
+            "interval": INTERVAL_METHOD if len(names) >= MIN_GAMES_FOR_INTERVAL else None,
+            **_estimates(per_game, reps, rng),
+            "paper_es_same_games": {
+                "games": list(paper),
+                **_estimates(list(paper.values()), reps, rng),
+            },
+        }
+    return out
+
+
+def performance_profile(
+    per_game: list[np.ndarray], taus: np.ndarray, reps: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Fraction of games whose mean normalised score exceeds each tau, with a 95% interval from
+    the same bootstrap over games and runs (None below MIN_GAMES_FOR_INTERVAL games)."""
+    point = np.array([runs.mean() for runs in per_game])
+    profile = (point[:, None] > taus[None, :]).mean(axis=0)
+    if len(per_game) < MIN_GAMES_FOR_INTERVAL:
+        return profile, None
+    boot = bootstrap_games_and_runs(per_game, reps, rng)
+    fractions = (boot[:, :, None] > taus[None, None, :]).mean(axis=1)  # (reps, taus)
+    return profile, np.percentile(fractions, [2.5, 97.5], axis=0)

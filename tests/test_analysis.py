@@ -122,18 +122,20 @@ def test_table2_values(report):
     table = pd.read_csv(report / "table2.csv").set_index("game")
     assert len(table) == 50
     pong = table.loc["Pong"]
-    assert pong["ours"] == 6.0 and pong["ours_seeds"] == 2  # the local runs; smoke ignored
-    assert pong["ours_std"] == pytest.approx(np.std([5.0, 7.0], ddof=1))
-    assert pong["ours_from_eval"]
+    assert pong["ours_local"] == 6.0 and pong["ours_local_seeds"] == 2  # the local runs
+    assert "ours_smoke" not in table.columns  # a pipeline check: no column of ours
+    assert pong["ours_local_std"] == pytest.approx(np.std([5.0, 7.0], ddof=1))
+    assert pong["ours_local_from_eval"]
     breakout = table.loc["Breakout"]
-    assert breakout["ours"] == 3.0 and not breakout["ours_from_eval"]  # last logged eval
-    assert table.loc["Q*Bert", "ours"] == 100.0
-    assert pd.isna(table.loc["Amidar", "ours"])  # not run: blank
+    assert breakout["ours_local"] == 3.0 and not breakout["ours_local_from_eval"]  # logged
+    assert table.loc["Q*Bert", "ours_local"] == 100.0
+    assert pd.isna(table.loc["Amidar", "ours_local"])  # not run: blank
     assert table.loc["Pong", "es_ff_1hour"] == 21.0 and table.loc["Enduro", "a3c_ff_1day"] < 0
     assert table.loc["Pong", "best_paper"] == "es_ff_1hour"
     assert table.loc["Enduro", "best_paper"] == "dqn"  # signed: A3C's -82.2 is not the best
     md = (report / "table2.md").read_text()
-    assert "| 6.0 ± 1.4 |" in md and "3.0*" in md and "Enduro †" in md and "**21.0**" in md
+    assert "| 6.0 ± 1.4 | 2 | 3.0M |" in md and "3.0*" in md and "Enduro †" in md
+    assert "**21.0**" in md
     tex = (report / "table2.tex").read_text()
     assert tex.startswith("\\begin{tabular}") and "6.0 $\\pm$ 1.4" in tex
 
@@ -152,28 +154,22 @@ def test_human_normalised_arithmetic(report):
         "game"
     )
     r, h = noop.loc["Pong", "random"], noop.loc["Pong", "human"]
-    assert norm.loc["Pong", "ours"] == pytest.approx((6.0 - r) / (h - r))
+    assert norm.loc["Pong", "ours_local"] == pytest.approx((6.0 - r) / (h - r))
     assert norm.loc["Pong", "es_ff_1hour"] == pytest.approx((21.0 - r) / (h - r))
     rs, hs = starts.loc["Pong", "random"], starts.loc["Pong", "human"]
     assert norm.loc["Pong", "dqn"] == pytest.approx((16.2 - rs) / (hs - rs))  # human starts
     assert reference.normalise(h, "Pong", "noop") == pytest.approx(1.0)
 
 
-def test_aggregates_with_bootstrap_intervals(run_root):
-    agg = tables.aggregate_with_ci(load_runs([run_root]), reps=500)
-    assert agg["runs_per_game"] == 1 and set(agg["games"]) == {"Breakout", "Pong", "Q*Bert"}
-    for name in ("median", "mean", "iqm"):
-        low, high = agg[name]["ci95"]
-        assert low <= agg[name]["value"] <= high
-    scores = sorted(
-        [
-            reference.normalise(5.0, "Pong", "noop"),
-            reference.normalise(3.0, "Breakout", "noop"),
-            reference.normalise(100.0, "Q*Bert", "noop"),
-        ]
-    )
-    assert agg["median"]["value"] == pytest.approx(scores[1])
-    assert agg["mean"]["value"] == pytest.approx(np.mean(scores))
+def test_aggregates_count_results_only(run_root):
+    aggregate = tables.aggregate_with_ci(load_runs([run_root]), reps=500)
+    assert list(aggregate) == ["local"]  # the smoke run is a pipeline check
+    agg = aggregate["local"]
+    # Breakout (running) and Q*Bert (failed) have provisional scores only: not counted
+    assert agg["games"] == ["Pong"] and agg["runs_per_game"] == {"Pong": 2}
+    assert agg["interval"] is None and agg["mean"]["ci95"] is None  # one game: no interval
+    assert agg["mean"]["value"] == pytest.approx(reference.normalise(6.0, "Pong", "noop"))
+    assert agg["median"]["value"] == agg["mean"]["value"]
 
 
 def test_figures_and_report_page(report):

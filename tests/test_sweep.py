@@ -102,9 +102,12 @@ def test_two_game_smoke_sweep_runs_and_relaunch_retrains_nothing(tmp_path):
         cwd=ROOT,
     )
     assert done.returncode == 0, done.stderr
-    table = pd.read_csv(report / "table2.csv").set_index("game")
-    assert table.loc[["Pong", "Breakout"], "ours"].notna().all()
-    assert table["ours"].notna().sum() == 2
+    # smoke runs are pipeline checks: listed with their state, never scored as results
+    runs = pd.read_csv(report / "runs.csv")
+    assert sorted(runs["game"]) == ["Breakout", "Pong"]
+    assert set(runs["counted as"]) == {"pipeline check"}
+    table = pd.read_csv(report / "table2.csv")
+    assert not any(c.startswith("ours_smoke") for c in table.columns)
 
 
 def test_status_lists_missing_jobs(tmp_path):
