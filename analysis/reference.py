@@ -22,7 +22,8 @@ PAPER_COLUMNS = {
 OURS = "ours"
 
 
-def _csv(name: str) -> pd.DataFrame:
+def read_csv(name: str) -> pd.DataFrame:
+    """A table of analysis/reference/ (its provenance: analysis/reference/README.md)."""
     with files("analysis").joinpath(f"reference/{name}").open() as f:
         return pd.read_csv(f)
 
@@ -30,18 +31,18 @@ def _csv(name: str) -> pd.DataFrame:
 @cache
 def table2() -> pd.DataFrame:
     """One row per game (50, the paper's order): game, the five columns, sign_note."""
-    return _csv("table2_paper.csv")
+    return read_csv("table2_paper.csv")
 
 
 @cache
 def random_human(protocol: str) -> pd.DataFrame:
     name = {"noop": "random_human_noop.csv", "human_starts": "random_human_human_starts.csv"}
-    return _csv(name[protocol]).set_index("game")
+    return read_csv(name[protocol]).set_index("game")
 
 
 @cache
 def games() -> pd.DataFrame:
-    return _csv("games.csv")
+    return read_csv("games.csv")
 
 
 def key(name: str) -> str:

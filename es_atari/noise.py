@@ -69,16 +69,15 @@ def ensure_table(cache_dir: str | os.PathLike[str], size: int, seed: int) -> Pat
 class NoiseTable:
     """A read-only view of the table; ``get`` returns slices without copying."""
 
-    def __init__(self, values: np.ndarray, seed: int) -> None:
+    def __init__(self, values: np.ndarray) -> None:
         if values.dtype != np.float32 or values.ndim != 1:
             raise ValueError("noise table must be a 1-D float32 array")
         self.values = values
-        self.seed = seed
 
     @classmethod
     def open(cls, cache_dir: str | os.PathLike[str], size: int, seed: int) -> NoiseTable:
         path = ensure_table(cache_dir, size, seed)
-        return cls(np.memmap(path, dtype=np.float32, mode="r", shape=(size,)), seed)
+        return cls(np.memmap(path, dtype=np.float32, mode="r", shape=(size,)))
 
     @property
     def size(self) -> int:
@@ -86,7 +85,3 @@ class NoiseTable:
 
     def get(self, index: int, dim: int) -> np.ndarray:
         return self.values[index : index + dim]
-
-    def max_index(self, dim: int) -> int:
-        """One past the largest valid slice start for vectors of length `dim`."""
-        return self.size - dim + 1

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,7 +14,7 @@ from analysis import reference, tables
 from analysis.runs import load_runs
 from es_atari import runlog
 
-from .conftest import ROOT, make_config
+from .conftest import ROOT, make_config, python_m
 
 
 def fake_run(
@@ -87,12 +85,7 @@ def run_root(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def report(run_root, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("report")
-    done = subprocess.run(
-        [sys.executable, "-m", "analysis", str(run_root), "--out", str(out), "--reps", "500"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    done = python_m("analysis", str(run_root), "--out", str(out), "--reps", "500")
     assert done.returncode == 0, done.stderr
     return out
 
@@ -198,11 +191,6 @@ def test_figures_and_report_page(report):
 
 
 def test_bad_paths_are_refused_in_one_line(tmp_path):
-    done = subprocess.run(
-        [sys.executable, "-m", "analysis", str(tmp_path / "nope"), "--out", str(tmp_path / "out")],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    done = python_m("analysis", str(tmp_path / "nope"), "--out", str(tmp_path / "out"))
     assert done.returncode == 2 and "no such path" in done.stderr
     assert "Traceback" not in done.stderr

@@ -23,7 +23,6 @@ def test_table_file_is_built_once_and_read_only(tmp_path):
     np.testing.assert_array_equal(
         table.get(10, 5), np.random.RandomState(123).randn(15)[10:15].astype(np.float32)
     )
-    assert table.max_index(1000) == 49_001
 
 
 def _slice_digests(args):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,6 +19,8 @@ import pytest
 import yaml
 
 from analysis import reference, tables
+
+from .conftest import python_m
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = {"episodes": 10, "noop_max": 30, "max_frames": 108_000, "table2": True}
@@ -120,12 +121,7 @@ def run_root(tmp_path_factory) -> Path:
 
 
 def build(run_root: Path, out: Path) -> Path:
-    done = subprocess.run(
-        [sys.executable, "-m", "analysis", str(run_root), "--out", str(out), "--reps", "300"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    done = python_m("analysis", str(run_root), "--out", str(out), "--reps", "300")
     assert done.returncode == 0, done.stderr
     return out
 

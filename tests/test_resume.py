@@ -17,7 +17,7 @@ import pytest
 
 from es_atari import checkpoint, runlog
 
-from .conftest import ROOT, make_config
+from .conftest import ROOT, make_config, python_m
 
 BASE = (
     "budget=smoke",
@@ -320,21 +320,11 @@ def test_evaluation_protocol(tmp_path):
 
 
 def test_evaluate_cli_refuses_unknown_keys_and_unfinished_runs(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "es_atari.evaluate", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    out = python_m("es_atari.evaluate", str(tmp_path))
     assert out.returncode == 2 and "not a run directory" in out.stderr
     (tmp_path / ".hydra").mkdir()
     (tmp_path / ".hydra" / "config.yaml").write_text("game: Pong\n")
-    out = subprocess.run(
-        [sys.executable, "-m", "es_atari.evaluate", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    out = python_m("es_atari.evaluate", str(tmp_path))
     assert out.returncode == 2 and "has not finished training" in out.stderr
     assert "Traceback" not in out.stderr
     os.remove(tmp_path / ".hydra" / "config.yaml")

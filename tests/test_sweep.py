@@ -11,7 +11,7 @@ import pytest
 from es_atari.games import all_games, resolve_game
 from es_atari.sweep import job_state, jobs
 
-from .conftest import ROOT
+from .conftest import ROOT, python_m
 
 
 def games_of(found):
@@ -48,12 +48,7 @@ def test_sweep_overrides_compose_as_hydra_users_expect():
 
 
 def test_slurm_launcher_config_composes():
-    out = subprocess.run(
-        [sys.executable, "-m", "es_atari", "+sweep=quick", "+launcher=slurm", "--cfg", "hydra"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    out = python_m("es_atari", "+sweep=quick", "+launcher=slurm", "--cfg", "hydra")
     assert out.returncode == 0, out.stderr
     assert "submitit_slurm" in out.stdout or "SlurmLauncher" in out.stdout
 
@@ -61,46 +56,24 @@ def test_slurm_launcher_config_composes():
 @pytest.mark.slow
 def test_two_game_smoke_sweep_runs_and_relaunch_retrains_nothing(tmp_path):
     sweep = ["+sweep=quick", "budget=smoke", "game=Pong,Breakout", f"hydra.sweep.dir={tmp_path}"]
-    first = subprocess.run(
-        [sys.executable, "-m", "es_atari", *sweep],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
+    first = python_m("es_atari", *sweep, timeout=300)
     assert first.returncode == 0, first.stderr
     found = jobs(sweep)
     assert [j.run_dir for j in found] == [tmp_path / "Pong/seed=0", tmp_path / "Breakout/seed=0"]
     assert [job_state(j.run_dir)["state"] for j in found] == ["done", "done"]
     before = {j.run_dir: (j.run_dir / "progress.csv").read_bytes() for j in found}
     stamps = {j.run_dir: (j.run_dir / "progress.csv").stat().st_mtime_ns for j in found}
-    again = subprocess.run(
-        [sys.executable, "-m", "es_atari", *sweep],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
+    again = python_m("es_atari", *sweep, timeout=300)
     assert again.returncode == 0, again.stderr
     assert (again.stdout + again.stderr).count("not retrained") == 2
     for j in found:
         assert (j.run_dir / "progress.csv").read_bytes() == before[j.run_dir]
         assert (j.run_dir / "progress.csv").stat().st_mtime_ns == stamps[j.run_dir]
-    status = subprocess.run(
-        [sys.executable, "-m", "es_atari.sweep", "status", *sweep],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    status = python_m("es_atari.sweep", "status", *sweep)
     assert "2 jobs: done 2" in status.stdout
     # and the report from the sweep's directory
     report = tmp_path / "report"
-    done = subprocess.run(
-        [sys.executable, "-m", "analysis", str(tmp_path), "--out", str(report), "--reps", "200"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    done = python_m("analysis", str(tmp_path), "--out", str(report), "--reps", "200")
     assert done.returncode == 0, done.stderr
     # smoke runs are pipeline checks: listed with their state, never scored as results
     runs = pd.read_csv(report / "runs.csv")

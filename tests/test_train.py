@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
@@ -13,7 +12,7 @@ from omegaconf import OmegaConf
 from es_atari import checkpoint, runlog
 from es_atari.train import generation_tasks, train
 
-from .conftest import ROOT, make_config
+from .conftest import ROOT, make_config, python_m
 
 SMOKE = ("budget=smoke", "game=Pong", "seed=0")
 
@@ -91,13 +90,7 @@ def test_every_budget_composes_and_validates():
 
 
 def cli(*args, cwd=ROOT):
-    return subprocess.run(
-        [sys.executable, "-m", "es_atari", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-    )
+    return python_m("es_atari", *args, timeout=120, cwd=cwd)
 
 
 @pytest.mark.parametrize(

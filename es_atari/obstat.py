@@ -1,0 +1,215 @@
+"""Running observation statistics for the MuJoCo policy, exact under any merge order.
+
+Paper §4.1 (arXiv:1703.03864): the MuJoCo networks see normalised observations. The reference
+code, openai/evolution-strategies-starter, keeps them in ``es_distributed/es.py`` (``RunningStat``):
+a cumulative sum, sum of squares and count of the observations seen in a fraction of the training
+rollouts (``calc_obstat_prob`` = 0.01 in ``configurations/humanoid.json``). The master's statistic
+starts with ``sum = 0``, ``sumsq = eps``, ``count = eps`` (eps = 1e-2); each worker sends the
+per-dimension increments of its rollouts (``ob_sum``, ``ob_sumsq``, ``ob_count``; never
+parameters); the policy then sees ``clip((obs - mean) / std, -5, 5)`` with
+
+    mean = sum / count
+    std  = sqrt(max(sumsq / count - mean**2, 1e-2))
+
+(``RunningStat.mean`` / ``.std`` there, ``MujocoPolicy`` in ``es_distributed/policies.py``).
+
+What differs here, on purpose: the reference adds float32 arrays, so its totals depend on the
+order and grouping in which increments arrive. This module stores every total *exactly*, as
+Python integers in fixed point (``sum`` and ``count`` in units of 2**-1074, the smallest positive
+float64; ``sumsq`` in units of 2**-2148), so that every finite float64 observation and its square
+are represented without rounding. Addition of such integers is associative and commutative, hence:
+
+    Guarantee: for any partition of the observations into increments and any merge order, the
+    merged ``ObStat`` is equal field by field (``==``) to one accumulator that saw every
+    observation, and ``mean()`` / ``std()`` are bit-identical. The only rounding happens once,
+    in ``mean()`` / ``std()``, which compute the exact rational value (no cancellation in the
+    variance) and round it to float64, then to float32.
+
+Replicas can therefore merge in replica order, arrival order or any other; "replica order" is
+still the documented convention. The values differ from the reference's float32 ones only by
+that rounding (a relative 1e-7 or so).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+# Fixed-point scales: x * 2**SUM_SHIFT is an integer for every finite float64 x, and
+# x * x * 2**SUMSQ_SHIFT is an integer for the exact (unrounded) square of every such x.
+SUM_SHIFT = 1074
+SUMSQ_SHIFT = 2 * SUM_SHIFT
+EPS = 1e-2  # reference: RunningStat(shape, eps=1e-2) in run_master, es_distributed/es.py
+VAR_FLOOR = 1e-2  # reference: np.maximum(sumsq / count - mean**2, 1e-2) in RunningStat.std
+
+
+def _fixed(x: float, shift: int) -> int:
+    """The exact value ``x * 2**shift`` as an int (x finite; shift large enough)."""
+    n, d = float(x).as_integer_ratio()  # d is a power of two, at most 2**1074
+    return n << (shift - (d.bit_length() - 1))
+
+
+def _fixed_square(x: float) -> int:
+    """The exact value ``x * x * 2**SUMSQ_SHIFT`` as an int."""
+    n, d = float(x).as_integer_ratio()
+    return (n * n) << (SUMSQ_SHIFT - 2 * (d.bit_length() - 1))
+
+
+@dataclass(frozen=True)
+class ObNorm:
+    """The normalisation the policy applies: ``clip((obs - mean) / std, -clip, clip)``.
+
+    ``mean`` and ``std`` are float32 vectors, as the reference's ``ob_mean`` / ``ob_std``
+    variables (``MujocoPolicy._initialize`` in ``es_distributed/policies.py``).
+    """
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def identity(cls, dim: int) -> ObNorm:
+        """Mean 0, std 1: what ``ObStat.initial(dim).normalization()`` also gives."""
+        return cls(np.zeros(dim, np.float32), np.ones(dim, np.float32))
+
+
+@dataclass(frozen=True)
+class ObStat:
+    """Exact running sums of observations: ``sum``, ``sumsq`` (per dimension) and ``count``.
+
+    Fields are fixed-point integers: ``sum[i] = Σ x_i * 2**1074``, ``sumsq[i] = Σ x_i**2 *
+    2**2148``, ``count = n * 2**1074`` (n may be fractional: the master's prior count is 1e-2).
+    Build them with ``zeros``, ``initial`` or ``from_observations``; combine with ``+`` or
+    ``merge``. Hashable, picklable, and ``to_dict`` gives JSON-safe plain ints.
+    """
+
+    sum: tuple[int, ...]
+    sumsq: tuple[int, ...]
+    count: int
+
+    def __post_init__(self) -> None:
+        if len(self.sum) != len(self.sumsq):
+            raise ValueError(f"sum has {len(self.sum)} dimensions, sumsq {len(self.sumsq)}")
+        if self.count < 0:
+            raise ValueError("count must be >= 0")
+
+    # --- construction ------------------------------------------------------------------------
+
+    @classmethod
+    def zeros(cls, dim: int) -> ObStat:
+        """An empty increment: what a worker starts a task with (reference: ``eps=0.``)."""
+        return cls((0,) * dim, (0,) * dim, 0)
+
+    @classmethod
+    def initial(cls, dim: int, eps: float = EPS) -> ObStat:
+        """The master's starting statistic: sum 0, sumsq eps, count eps (reference eps 1e-2).
+
+        Mean 0 and std 1 until observations arrive (sumsq / count - 0 = 1).
+        """
+        if not math.isfinite(eps) or eps < 0:
+            raise ValueError(f"eps must be finite and >= 0, got {eps}")
+        sq = _fixed(eps, SUMSQ_SHIFT)
+        return cls((0,) * dim, (sq,) * dim, _fixed(eps, SUM_SHIFT))
+
+    @classmethod
+    def from_observations(cls, obs: np.ndarray) -> ObStat:
+        """The exact increment of a (T, dim) array of observations (T = 0 allowed).
+
+        Observations are taken as float64 (MuJoCo's own type); they must be finite.
+        """
+        a = np.asarray(obs, dtype=np.float64)
+        if a.ndim != 2:
+            raise ValueError(f"observations must be (T, dim), got shape {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError("observations must be finite")
+        cols = a.T.tolist()  # Python floats, exact
+        s = tuple(sum(_fixed(x, SUM_SHIFT) for x in col) for col in cols)
+        q = tuple(sum(_fixed_square(x) for x in col) for col in cols)
+        return cls(s, q, a.shape[0] << SUM_SHIFT)
+
+    # --- combination -------------------------------------------------------------------------
+
+    @property
+    def dim(self) -> int:
+        return len(self.sum)
+
+    def __add__(self, other: ObStat) -> ObStat:
+        if not isinstance(other, ObStat):
+            return NotImplemented
+        if other.dim != self.dim:
+            raise ValueError(f"cannot add a {other.dim}-dim ObStat to a {self.dim}-dim one")
+        return ObStat(
+            tuple(a + b for a, b in zip(self.sum, other.sum, strict=True)),
+            tuple(a + b for a, b in zip(self.sumsq, other.sumsq, strict=True)),
+            self.count + other.count,
+        )
+
+    # --- read-outs ---------------------------------------------------------------------------
+
+    @property
+    def n(self) -> float:
+        """The count as a float (number of observations, plus the prior eps if any)."""
+        return self.count / (1 << SUM_SHIFT)
+
+    def mean64(self) -> np.ndarray:
+        """``sum / count``, the exact quotient rounded once to float64."""
+        if self.count == 0:
+            raise ValueError("mean of an empty ObStat")
+        return np.array([s / self.count for s in self.sum], dtype=np.float64)
+
+    def var64(self) -> np.ndarray:
+        """``sumsq / count - mean**2`` computed exactly, rounded once to float64 (no floor)."""
+        if self.count == 0:
+            raise ValueError("variance of an empty ObStat")
+        c = self.count
+        # sumsq/2**2148 / (c/2**1074) - (s/c)**2 = (q*c - s*s*2**1074) / (c*c*2**1074)
+        den = (c * c) << SUM_SHIFT
+        return np.array(
+            [
+                ((q * c) - ((s * s) << SUM_SHIFT)) / den
+                for s, q in zip(self.sum, self.sumsq, strict=True)
+            ],
+            dtype=np.float64,
+        )
+
+    def mean(self) -> np.ndarray:
+        """The reference's ``RunningStat.mean``, as float32."""
+        return self.mean64().astype(np.float32)
+
+    def std(self) -> np.ndarray:
+        """The reference's ``RunningStat.std``: ``sqrt(max(var, 1e-2))``, as float32."""
+        return np.sqrt(np.maximum(self.var64(), VAR_FLOOR)).astype(np.float32)
+
+    def normalization(self) -> ObNorm:
+        """The (mean, std) pair the policy uses; compute it once per generation."""
+        return ObNorm(self.mean(), self.std())
+
+    # --- serialisation -----------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain ints in lists (JSON keeps Python ints exact at any size)."""
+        return {"sum": list(self.sum), "sumsq": list(self.sumsq), "count": self.count}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, object]) -> ObStat:
+        return cls(
+            tuple(int(x) for x in d["sum"]),  # type: ignore[union-attr]
+            tuple(int(x) for x in d["sumsq"]),  # type: ignore[union-attr]
+            int(d["count"]),  # type: ignore[call-overload]
+        )
+
+
+def merge(base: ObStat, increments: Iterable[ObStat | None]) -> ObStat:
+    """``base`` plus each increment, left to right (``None``: a task that recorded nothing).
+
+    The convention is replica order (then rollout order within a replica), as the reference's
+    master calls ``ob_stat.increment`` per result; since the sums are exact the result does not
+    depend on it.
+    """
+    out = base
+    for inc in increments:
+        if inc is not None:
+            out = out + inc
+    return out

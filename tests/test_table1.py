@@ -1,0 +1,108 @@
+"""Table 1 from learning curves: the paper's tables and the crossing rules, on made-up curves."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from analysis import table1
+from analysis.table1 import Curve, compare, first_reach, levels, mean_curve
+
+
+def test_paper_tables_are_complete_and_consistent():
+    t3, t1 = table1.table3(), table1.table1_paper()
+    assert len(t3) == 24 and list(t1["environment"]) == list(table1.TASKS)
+    assert list(t3["environment"].unique()) == list(table1.TASKS)
+    for r in t3.itertuples():
+        # Table 1 is Table 3's last column
+        assert t1.set_index("environment").loc[r.environment, f"pct_{r.pct_trpo_progress}"] == (
+            r.es_over_trpo
+        )
+        # ... and the printed ratio matches the rounded timesteps to about 1%
+        assert r.es_timesteps / r.trpo_timesteps == pytest.approx(r.es_over_trpo, rel=0.015)
+        assert r.trpo_timesteps <= 5e6  # "TRPO's learning progress at 5 million timesteps"
+
+
+def test_levels_lie_on_a_line_from_trpos_start():
+    for task in table1.TASKS:
+        lv = levels(task)
+        assert sorted(lv) == [25, 50, 75, 100]
+        span = (lv[100] - lv[25]) / 0.75
+        start = lv[100] - span
+        for p in (50, 75):
+            # to within 1% of the span (InvertedPendulum 75%: -0.6%; the paper does not say why)
+            assert lv[p] == pytest.approx(start + p / 100 * span, abs=0.01 * abs(span))
+    assert levels("HalfCheetah-v5")[25] == -1.35  # progress is not measured from 0
+
+
+def test_curve_that_never_crosses():
+    curve = ([0, 1e5, 2e5, 3e5], [10.0, 20.0, 30.0, 40.0])
+    assert first_reach(curve, 41.97) is None
+    df = compare({"Swimmer": curve})
+    assert list(df["pct_trpo_progress"]) == [25, 50, 75, 100]
+    assert df["ours_timesteps"].isna().all() and df["ours_over_trpo"].isna().all()
+    assert (df["ours"] == "not reached in 3e+05 timesteps").all()
+    assert "not reached in 3e+05 timesteps" in table1.to_markdown(df)
+
+
+def test_crossing_between_two_logged_points():
+    # Hopper's 25% level is 877.45: below at 2e5 (800), above at 3e5 (900)
+    curve = ([0, 1e5, 2e5, 3e5, 4e5], [0.0, 500.0, 800.0, 900.0, 1000.0])
+    assert first_reach(curve, 877.45) == 3e5  # default: the first logged point at/above
+    interpolated = first_reach(curve, 877.45, interpolate=True)
+    assert interpolated == pytest.approx(2e5 + (877.45 - 800) / 100 * 1e5)
+    assert 2e5 < interpolated < 3e5
+    df = compare({"Hopper": curve}).set_index("pct_trpo_progress")
+    assert df.loc[25, "ours_timesteps"] == 3e5
+    assert df.loc[25, "ours_over_trpo"] == pytest.approx(3e5 / 7.29e5)
+    assert df.loc[25, "ours_over_es_paper"] == pytest.approx(3e5 / 3.83e5)
+    assert math.isnan(df.loc[50, "ours_timesteps"])  # 1718.16 never reached
+    assert df.loc[50, "ours"] == "not reached in 4e+05 timesteps"
+
+
+def test_edge_cases_of_first_reach():
+    assert first_reach(([5.0, 6.0], [3.0, 4.0]), 2.0, interpolate=True) == 5.0  # starts above
+    assert first_reach(([0.0, 1.0, 2.0], [1.0, 2.0, 3.0]), 2.0) == 1.0  # equal counts
+    assert first_reach(([0.0, 1.0, 2.0], [np.nan, 5.0, 6.0]), 4.0) == 1.0  # NaN dropped
+    with pytest.raises(ValueError):
+        first_reach(([0.0, 2.0, 1.0], [1.0, 2.0, 3.0]), 2.0)  # timesteps must not go back
+    with pytest.raises(KeyError):
+        compare({"Ant": ([0.0], [0.0])})
+
+
+def test_every_level_reached_gives_both_ratios():
+    lv = levels("InvertedPendulum")
+    curve = ([0, 5e4, 1e5, 2e5, 4e5], [5.0, lv[25], 600.0, 800.0, 1000.0])
+    df = compare({"InvertedPendulum": curve}).set_index("pct_trpo_progress")
+    assert list(df["ours_timesteps"]) == [5e4, 1e5, 2e5, 4e5]
+    np.testing.assert_allclose(df["ours_over_trpo"], df["ours_timesteps"] / df["trpo_timesteps"])
+    np.testing.assert_allclose(
+        df["ours_over_es_paper"], df["ours_timesteps"] / df["es_timesteps_paper"]
+    )
+    assert list(df["es_over_trpo_paper"]) == [0.28, 0.52, 0.78, 0.88]
+
+
+def test_mean_curve_averages_runs_on_a_common_grid():
+    a = ([0, 10, 20], [0.0, 10.0, 20.0])
+    b = ([5, 15, 25], [10.0, 20.0, 30.0])
+    m = mean_curve([a, b])
+    np.testing.assert_array_equal(m.timesteps, [5, 10, 15, 20])
+    np.testing.assert_allclose(m.scores, [7.5, 12.5, 17.5, 22.5])
+    with pytest.raises(ValueError):
+        mean_curve([([0, 1], [0, 1]), ([2, 3], [0, 1])])
+
+
+def test_plot_draws_curves_and_levels(tmp_path):
+    pytest.importorskip("matplotlib")
+    curves = {
+        "Hopper": Curve(np.array([0, 1e6, 2e6]), np.array([10.0, 1000.0, 2000.0])),
+        "Swimmer-v5": ([0, 1e6], [0.0, 50.0]),
+    }
+    out = tmp_path / "table1.png"
+    fig = table1.plot(curves, out)
+    assert out.stat().st_size > 0
+    visible = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in visible] == ["Hopper", "Swimmer"]
+    assert len(visible[0].get_lines()) >= 1 + 4  # our curve + four level lines
