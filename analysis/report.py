@@ -3,47 +3,28 @@
 from __future__ import annotations
 
 import json
-import math
-import os
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
-from analysis import aggregate_figures, curves, reference, tables
+from analysis import aggregate_figures, curves, tables
+from analysis.fmt import LOGGED_MARK, SIGN_MARK
+from analysis.fmt import fmt as _fmt
+from analysis.fmt import frames as _frames
+from analysis.fmt import markdown as _md
+from analysis.fmt import share as _share
 from analysis.reference import PAPER_COLUMNS
-from analysis.runs import PIPELINE, PROVISIONAL, RESULT, Run, pipeline_checks, select
+from analysis.run_tables import configs as _configs
+from analysis.run_tables import pipeline_table as _pipeline_table
+from analysis.run_tables import runs_table as _runs_table
+from analysis.run_tables import versions as _versions
+from analysis.runs import Run, pipeline_checks, select
 
-SIGN_MARK = "†"
-LOGGED_MARK = "*"
-COUNTED_AS = {RESULT: "result", PROVISIONAL: f"provisional ({LOGGED_MARK})", PIPELINE: PIPELINE}
 # Figures this module writes; older ones of these kinds that a new report does not rewrite are
 # stale (a game or budget gone from the runs) and are removed so the page never links them.
 FIGURE_PREFIXES = ("curves_", "grid_", "runs_", "aggregates_", "profile_")
-
-
-def _fmt(x: Any, digits: int = 1) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return ""
-    if isinstance(x, bool | np.bool_):
-        return str(bool(x))
-    if isinstance(x, int | np.integer):
-        return f"{int(x)}"
-    if isinstance(x, float | np.floating):
-        return f"{float(x):,.{digits}f}"
-    return str(x)
-
-
-def _frames(x: Any) -> str:
-    if x is None or pd.isna(x):
-        return ""
-    return f"{x / 1e6:,.1f}M" if x >= 1e6 else f"{int(x):,}"
-
-
-def _share(x: Any) -> str:
-    return "" if x is None or pd.isna(x) else f"{100 * x:,.1f}%"
 
 
 def _from_eval(row: pd.Series, budget: str) -> bool:
@@ -113,14 +94,6 @@ def table2_latex(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _md(df: pd.DataFrame, digits: int = 2) -> str:
-    head = list(df.columns)
-    lines = ["| " + " | ".join(map(str, head)) + " |", "|" + " --- |" * len(head)]
-    for _, row in df.iterrows():
-        lines.append("| " + " | ".join(_fmt(v, digits) for v in row) + " |")
-    return "\n".join(lines) + "\n"
-
-
 def beside_paper(table: pd.DataFrame) -> pd.DataFrame:
     """Each of our scores beside random play and the paper's ES at 1 billion frames: the share
     of the paper's gain over random that ours reaches, and our share of its frames."""
@@ -142,122 +115,6 @@ def beside_paper(table: pd.DataFrame) -> pd.DataFrame:
                     "share of paper's 1e9 frames": _share(row[f"{c}_share_of_paper_frames"]),
                 }
             )
-    return pd.DataFrame(rows)
-
-
-def _eval_protocol(run: Run) -> str:
-    """The evaluation a run had (eval.json's protocol), else the one its config sets."""
-    if run.evaluation is not None:
-        p = run.evaluation.get("protocol", {})
-        if "table2" not in p:
-            return "eval.json without a protocol"
-        kind = "Table 2" if p.get("table2") else "shortened"
-    else:
-        p = run.config.get("evaluate", {})
-        kind = "configured; no eval.json yet"
-    max_frames = p.get("max_frames")
-    cap = f"{max_frames:,}-frame cap" if isinstance(max_frames, int) else "no frame cap"
-    return f"{p.get('episodes')} episodes, up to {p.get('noop_max')} no-ops, {cap} ({kind})"
-
-
-def _episode_cap(es: dict[str, Any]) -> str:
-    cap = es.get("episode_cap", {})
-    initial = _fmt(cap.get("initial"))
-    return initial if cap.get("mode", "fixed") == "fixed" else f"{cap.get('mode')}, from {initial}"
-
-
-def _runs_table(runs: list[Run], out: Path) -> pd.DataFrame:
-    rows = []
-    for run in runs:
-        score, source = run.score()
-        rows.append(
-            {
-                "game": reference.paper_name(run.game) or run.game,
-                "seed": run.seed,
-                "budget": run.budget,
-                "backend": run.backend,
-                "state": run.state,
-                "generations": len(run.progress),
-                "frames": run.frames,
-                "hours": round(run.hours, 2),
-                "score": score,
-                "score from": source,
-                "counted as": COUNTED_AS[run.role],
-                "run": os.path.relpath(run.path, out),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def _configs(runs: list[Run]) -> pd.DataFrame:
-    """One row per distinct resolved config (the one each run ended under) within a budget
-    name, with the runs that used it and the frames each actually trained."""
-    groups: dict[tuple[str, ...], list[Run]] = {}
-    for run in sorted(runs, key=lambda r: (r.budget, r.game, r.seed, str(r.path))):
-        es = run.config.get("es", {})
-        budget = run.config.get("budget", {})
-        key = (
-            run.budget,
-            _frames(budget.get("frames")),
-            _fmt(budget.get("generations")),
-            _fmt(es.get("population")),
-            f"{es.get('sigma'):g}" if es.get("sigma") is not None else "",
-            f"{es.get('learning_rate'):g}" if es.get("learning_rate") is not None else "",
-            _episode_cap(es),
-            _eval_protocol(run),
-        )
-        groups.setdefault(key, []).append(run)
-    rows = []
-    for key, group in groups.items():
-        names = [f"{reference.paper_name(r.game) or r.game} s{r.seed}" for r in group]
-        frames = [r.frames for r in group]
-        used = (
-            ", ".join(_frames(f) for f in frames)
-            if len(group) <= 4  # beyond a few runs a list is unreadable: the range
-            else f"{_frames(min(frames))} to {_frames(max(frames))}"
-        )
-        rows.append(
-            {
-                "budget": key[0],
-                "runs": ", ".join(names),
-                "frames used": used,
-                "budget.frames": key[1],
-                "generations": key[2],
-                "population": key[3],
-                "sigma": key[4],
-                "learning rate": key[5],
-                "episode cap (steps)": key[6],
-                "evaluation": key[7],
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def _versions(runs: list[Run]) -> dict[str, list[str]]:
-    out: dict[str, set[str]] = {}
-    for run in runs:
-        for name, version in run.info.get("versions", {}).items():
-            out.setdefault(name, set()).add(version)
-    return {k: sorted(v) for k, v in sorted(out.items())}
-
-
-def _pipeline_table(checks: list[Run], out: Path) -> pd.DataFrame:
-    rows = []
-    for run in checks:
-        score, _ = run.score()
-        rows.append(
-            {
-                "game": reference.paper_name(run.game) or run.game,
-                "budget": run.budget,
-                "seed": run.seed,
-                "state": run.state,
-                "frames": _frames(run.frames),
-                "score": score,
-                "evaluation": _eval_protocol(run),
-                "why not a result": run.role_and_reason()[1],
-                "run": os.path.relpath(run.path, out),
-            }
-        )
     return pd.DataFrame(rows)
 
 

@@ -241,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _, config = compose(*base)
         game = validate(config)
-        _, paper = compose(*base, "budget=paper")
+        # the `paper` budget as configured: the user's overrides are for the training runs
+        _, paper = compose("budget=paper", "seed=0", f"game={args.game}")
     except (ConfigError, HydraException, OmegaConfBaseException) as e:
         print(f"error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
