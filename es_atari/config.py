@@ -10,6 +10,7 @@ the valid choices. `migrate_saved_config` reads the config an older run director
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -188,10 +189,17 @@ def migrate_saved_config(saved: Any) -> dict[str, Any]:
         node.pop(leaf, None)
     # Groups that change no result and that the earliest runs predate (the evaluation, the
     # checkpoints, resume): today's defaults.
-    defaults: dict[str, Any] = OmegaConf.to_container(OmegaConf.load(DEFAULTS_FILE))  # type: ignore[assignment]
-    for group in ("evaluate", "checkpoint", "resume"):
-        out.setdefault(group, defaults[group])
+    for group, value in _neutral_defaults().items():
+        out.setdefault(group, copy.deepcopy(value))
     return out
+
+
+@functools.cache
+def _neutral_defaults() -> dict[str, Any]:
+    """conf/config.yaml's evaluate, checkpoint and resume groups, read once per process (every
+    config comparison and checkpoint migrates its config)."""
+    defaults: dict[str, Any] = OmegaConf.to_container(OmegaConf.load(DEFAULTS_FILE))  # type: ignore[assignment]
+    return {group: defaults[group] for group in ("evaluate", "checkpoint", "resume")}
 
 
 def load_run_config(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:

@@ -133,7 +133,8 @@ def run_generations(
         progress.append(row)
         _log_generation(row)
         run.set_status(generation=generation, frames=driver.frames)
-        if driver.generation % config.checkpoint.every == 0 or stop or _finished(driver, config):
+        done_all = rundir.budget_met(driver.generation, driver.frames, config)
+        if driver.generation % config.checkpoint.every == 0 or stop or done_all:
             _checkpoint(backend, run, driver, config)
         if stop:
             name = signal.Signals(stop["signum"]).name
@@ -214,10 +215,6 @@ def _agreed(generation: int, infos: list[strategy.TellInfo]) -> strategy.TellInf
             f"norm {norms[1]}, gradient norm {norms[2]}); stopped before it was checkpointed"
         )
     return info
-
-
-def _finished(driver: DriverState, config: Config) -> bool:
-    return rundir.budget_met(driver.generation, driver.frames, config)
 
 
 def _checkpoint(backend: Backend, run: RunDir, driver: DriverState, config: Config) -> None:
