@@ -20,6 +20,8 @@ import dataclasses
 import logging
 import os
 import platform
+import re
+import shlex
 import shutil
 import signal
 import socket
@@ -99,8 +101,10 @@ class RunDir:
             args = []
         if any(a.startswith("+sweep=") for a in args):  # one job of a sweep: this job alone
             args.append("hydra.mode=RUN")
-        quoted = " ".join(f"'{a}'" if any(c in a for c in " *'\"") else a for a in args)
-        return f"python -m es_atari {quoted} hydra.run.dir={self.path}".replace("  ", " ")
+        # The saved overrides are Hydra's own strings (a quoted value stays quoted); the path
+        # is not: a sweep job's ends in seed=<n>, and Hydra reads a bare '=' as a syntax error.
+        args.append(f"hydra.run.dir={_hydra_string(str(self.path))}")
+        return shlex.join(["python", "-m", "es_atari", *args])
 
     def last_checkpoint_note(self) -> str:
         latest = checkpoint.latest_valid(self.path)
@@ -126,6 +130,15 @@ class RunDir:
                 self.status["traceback"] = traceback.format_exc()
             self.set_status(state=state)
             raise
+
+
+def _hydra_string(value: str) -> str:
+    """`value` as a Hydra override value: bare where the grammar allows it, else quoted."""
+    if re.fullmatch(r"[\w/.-]+", value):
+        return value
+    # Inside quotes Hydra reads a backslash as an escape only before a quote or the end.
+    escaped = re.sub(r'(\\*)("|$)', lambda m: m[1] * 2 + ("\\" + m[2] if m[2] else ""), value)
+    return f'"{escaped}"'
 
 
 def open_run(

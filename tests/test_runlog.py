@@ -93,3 +93,35 @@ def test_the_command_that_continues_a_sweep_job_runs_that_job_alone(tmp_path):
     )
     OmegaConf.save(OmegaConf.create(overrides[:2]), tmp_path / ".hydra" / "overrides.yaml")
     assert "hydra.mode" not in RunDir(tmp_path, {}, None).resume_command()
+
+
+@pytest.mark.parametrize(
+    "name", ["seed=0", "my run", "it's", 'say "hi"', "back\\slash", "a,b", "[1]"]
+)
+def test_the_command_that_continues_a_run_survives_the_shell_and_hydras_parser(tmp_path, name):
+    """A sweep job's directory ends in seed=<n>: pasted as printed, the command must give Hydra
+    this run directory and these overrides, with no grammar error."""
+    import shlex
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf
+
+    from es_atari.rundir import RunDir
+
+    run_dir = tmp_path / "Q*Bert" / name
+    (run_dir / ".hydra").mkdir(parents=True)
+    overrides = ['game="Q*Bert"', "seed=0", "+sweep=all_games", "budget=survey"]
+    OmegaConf.save(OmegaConf.create(overrides), run_dir / ".hydra" / "overrides.yaml")
+    argv = shlex.split(RunDir(run_dir, {}, None).resume_command())
+    assert argv[:3] == ["python", "-m", "es_atari"]
+    parsed = {
+        o.get_key_element(): o.value() for o in OverridesParser.create().parse_overrides(argv[3:])
+    }
+    assert parsed == {
+        "game": "Q*Bert",
+        "seed": 0,
+        "+sweep": "all_games",
+        "budget": "survey",
+        "hydra.mode": "RUN",
+        "hydra.run.dir": str(run_dir),
+    }
