@@ -37,7 +37,7 @@ ARGS    ?=
 GAME_SLUG = $(shell GAME="$(GAME)" $(PY) -c 'import os; from es_atari.games import resolve_game as r; print(r(os.environ["GAME"]).slug)' 2>/dev/null || echo unknown-game)
 RUN_DIR ?= runs/$(BUDGET)/$(GAME_SLUG)/seed=$(SEED)
 
-.PHONY: install test lint format reproduce report bench clean-venv torch-source
+.PHONY: install test lint format reproduce report bench bench-mujoco clean-venv torch-source
 
 install: $(STAMP)
 
@@ -97,6 +97,12 @@ report: install
 # memory. Prints a table and writes runs/bench/<Game>.json. About 5 minutes on 2 cores.
 bench: install
 	$(PY) -m es_atari.bench --game "$(GAME)" $(ARGS)
+
+# MuJoCo training's steps/s beside bare env.step (1 and all processes, before and after), on
+# TASK at the table1 budget's settings, writing runs/bench/mujoco-<TASK>.json. A few minutes.
+TASK ?= Hopper
+bench-mujoco: install
+	$(PY) -m es_atari.bench_mujoco --task "$(TASK)" $(ARGS)
 
 clean-venv:
 	rm -rf $(VENV)

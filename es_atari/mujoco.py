@@ -242,27 +242,17 @@ class StepRate:
     rollout_cpu: float  # the same loop per second of this process's CPU time (load-independent)
 
 
-def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRate:
-    """Time about ``seconds`` of each of the three loops of ``StepRate`` for one task.
-
-    Bare: ``gym.make(env_id)`` (TimeLimit, order enforcing and the passive checker included, as
-    any gymnasium user gets them), actions uniform in the bounds from ``default_rng(seed)``;
-    only the ``env.step`` calls are timed. Policy: the body of ``run_episode`` (``MLP.act`` on a
-    fresh normc theta with ``ObStat.initial`` normalisation, N(0, 0.01**2) action noise,
-    ``MujocoEnv.step``), again timing steps only. Rollout: whole ``run_episode`` calls, resets
-    and episode set-up included; with the short episodes of an untrained policy this is lower
-    than a trained policy's 1000-step episodes would give. ``rollout_cpu`` divides by the
-    process's CPU time instead of wall time, which other processes on the machine affect less.
-    """
+def bare_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> float:
+    """Steps/s of ``gym.make(env_id).step`` with uniform random actions from
+    ``default_rng(seed)`` for about ``seconds`` (TimeLimit, order enforcing and the passive
+    checker included, as any gymnasium user gets them); only the ``env.step`` calls are timed."""
     import time
 
     import gymnasium as gym
 
     clock = time.perf_counter
-    t = task(name)
     rng = np.random.default_rng(seed)
-
-    env = gym.make(t.env_id)
+    env = gym.make(task(name).env_id)
     low, high = env.action_space.low, env.action_space.high
     env.reset(seed=seed)
     n, busy, start = 0, 0.0, clock()
@@ -274,8 +264,26 @@ def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRat
         n += 1
         if term or trunc:
             env.reset(seed=int(rng.integers(2**31)))
-    bare = n / busy
     env.close()
+    return n / busy
+
+
+def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRate:
+    """Time about ``seconds`` of each of the three loops of ``StepRate`` for one task.
+
+    Bare: ``bare_step_rate``. Policy: the body of ``run_episode`` (``MLP.act`` on a
+    fresh normc theta with ``ObStat.initial`` normalisation, N(0, 0.01**2) action noise,
+    ``MujocoEnv.step``), again timing steps only. Rollout: whole ``run_episode`` calls, resets
+    and episode set-up included; with the short episodes of an untrained policy this is lower
+    than a trained policy's 1000-step episodes would give. ``rollout_cpu`` divides by the
+    process's CPU time instead of wall time, which other processes on the machine affect less.
+    """
+    import time
+
+    clock = time.perf_counter
+    t = task(name)
+    bare = bare_step_rate(name, seconds, seed)
+    rng = np.random.default_rng(seed)
 
     with make_env(t.name) as menv:
         pol = make_policy(menv, t.name)

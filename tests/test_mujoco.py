@@ -278,3 +278,21 @@ def test_all_six_tasks_build(tmp_path, monkeypatch):
         "Swimmer": (8, 2, 6036),
         "Walker2d": (17, 6, 5702),
     }
+
+
+def test_the_mujoco_benchmark_refuses_an_unknown_task_in_one_line(tmp_path):
+    from tests.conftest import python_m
+
+    out = python_m("es_atari.bench_mujoco", "--task", "Hoper", "--out", str(tmp_path / "b.json"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == (
+        "error: --task 'Hoper' is invalid; valid: HalfCheetah, Hopper, "
+        "InvertedDoublePendulum, InvertedPendulum, Swimmer, Walker2d"
+    )
+    assert not (tmp_path / "b.json").exists()
+
+
+def test_bare_step_rate_times_random_actions():
+    from es_atari.mujoco import bare_step_rate
+
+    assert bare_step_rate("InvertedPendulum", seconds=0.2) > 100

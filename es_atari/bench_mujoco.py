@@ -1,0 +1,165 @@
+"""`make bench-mujoco` / `python -m es_atari.bench_mujoco`: MuJoCo training's steps per second
+beside the bare simulator's, measured in one run on this machine.
+
+  bare      gymnasium's `env.step` with uniform random actions (es_atari/mujoco.py
+            `bare_step_rate`), in 1 process and in N processes at once, before and after the
+            training, so that a machine whose speed drifts during the run shows it;
+  training  ES at the `table1` budget's settings (conf/es/mujoco.yaml) on the pool with N
+            workers for a few generations, timesteps per second as progress.csv counts them
+            (every rollout, evaluation rollouts included), over the generations after the first
+            (the first includes starting the workers);
+  ratio     training / bare at the same process count.
+
+A trained policy's longer episodes simulate at a different rate than these first generations'
+(contacts change), so this is the start of a run, not its average: docs/mujoco.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from es_atari import runlog
+
+
+def _bare_many(task: str, processes: int, seconds: float) -> float:
+    """Sum of `processes` simultaneous processes' bare steps/s."""
+    from es_atari.mujoco import bare_step_rate
+
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        rates = pool.starmap(bare_step_rate, [(task, seconds, seed) for seed in range(processes)])
+    return float(sum(rates))
+
+
+def measure_bare(task: str, processes: int, seconds: float) -> dict[str, float]:
+    from es_atari.mujoco import bare_step_rate
+
+    return {
+        "steps_per_s_1": bare_step_rate(task, seconds, 0),
+        f"steps_per_s_{processes}": _bare_many(task, processes, seconds),
+    }
+
+
+def measure_training(task: str, workers: int, generations: int, run_root: Path) -> dict[str, Any]:
+    from es_atari.bench import compose
+    from es_atari.train import train
+
+    cfg, _ = compose(
+        "env=mujoco",
+        "policy=mlp",
+        "es=mujoco",
+        "budget=table1",
+        f"game={task}",
+        "seed=0",
+        "backend=pool",
+        f"backend.workers={workers}",
+        f"budget.generations={generations}",
+        "evaluate.at_end=false",
+    )
+    run_dir = train(cfg, run_root / f"{task}-workers{workers}")
+    df = pd.read_csv(run_dir / runlog.PROGRESS_FILE)
+    steady = df.iloc[1:]  # generation 0 includes spawning the workers and opening the table
+    steps = df["frames"].diff().iloc[steady.index]  # MuJoCo's frames are timesteps
+    seconds = float(steady["generation_s"].sum())
+    return {
+        "steps_per_s": float(steps.sum() / seconds),
+        "steps_per_s_by_generation": [float(x) for x in steady["frames_per_s"]],
+        "generations_measured": len(steady),
+        "steps_measured": int(steps.sum()),
+        "seconds_measured": seconds,
+        "episodes_measured": int(df["episodes"].diff().iloc[steady.index].sum()),
+        "busy_frac": float(steady["busy_frac"].mean()),
+        "eval_return_mean_last": float(df["eval_return_mean"].iloc[-1]),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", default="Hopper", help="one of es_atari/mujoco.py TASKS")
+    parser.add_argument("--workers", type=int, default=None, help="default: one per core")
+    parser.add_argument(
+        "--generations", type=int, default=6, help="training generations (the first skipped)"
+    )
+    parser.add_argument("--bare-seconds", type=float, default=10.0)
+    parser.add_argument("--out", default=None, help="JSON (default: runs/bench/mujoco-<task>.json)")
+    args = parser.parse_args(argv)
+
+    from es_atari.config import default_workers
+    from es_atari.mujoco import TASKS
+
+    if args.task not in TASKS:
+        print(f"error: --task {args.task!r} is invalid; valid: {', '.join(TASKS)}", file=sys.stderr)
+        return 2
+    workers = args.workers or default_workers()
+    if workers < 1 or args.generations < 2:
+        print("error: --workers >= 1 and --generations >= 2 are required", file=sys.stderr)
+        return 2
+
+    def say(msg: str) -> None:
+        print(f"[bench-mujoco] {msg}", flush=True)
+
+    load_before = os.getloadavg()
+    say(
+        f"{args.task}: bare env.step, 1 and {workers} process(es), {args.bare_seconds:g} s each ..."
+    )
+    before = measure_bare(args.task, workers, args.bare_seconds)
+    say(f"training on the pool with {workers} worker(s), {args.generations} generations ...")
+    with tempfile.TemporaryDirectory(prefix="es-bench-mujoco-") as tmp:
+        training = measure_training(args.task, workers, args.generations, Path(tmp))
+    say("bare env.step again ...")
+    after = measure_bare(args.task, workers, args.bare_seconds)
+    key = f"steps_per_s_{workers}"
+    bare_n = (before[key] + after[key]) / 2
+    result = {
+        "task": args.task,
+        "workers": workers,
+        "cpu": platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+        "load_average_before": load_before,
+        "load_average_after": os.getloadavg(),
+        "bare_before": before,
+        "bare_after": after,
+        "training": training,
+        "training_over_bare": training["steps_per_s"] / bare_n,
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    out = Path(args.out or f"runs/bench/mujoco-{args.task}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+
+    rows = [
+        ("bare env.step, 1 process, before / after", "steps_per_s_1"),
+        (f"bare env.step, {workers} processes at once, before / after", key),
+    ]
+    lines = [(label, f"{before[k]:,.0f} / {after[k]:,.0f}") for label, k in rows]
+    per_gen = ", ".join(f"{x:,.0f}" for x in training["steps_per_s_by_generation"])
+    lines += [
+        (
+            f"training, pool with {workers} workers, generations 1-{args.generations - 1}",
+            f"{training['steps_per_s']:,.0f}",
+        ),
+        ("  per generation", per_gen),
+        ("training / bare, same process count", f"{result['training_over_bare']:.3f}"),
+        ("worker busy fraction", f"{training['busy_frac']:.3f}"),
+        ("load average before / after", f"{load_before[0]:.2f} / {os.getloadavg()[0]:.2f}"),
+    ]
+    width = max(len(label) for label, _ in lines)
+    print(f"\n{args.task}, steps/s ({result['cpu']}, {result['cores']} cores)")
+    for label, value in lines:
+        print(f"  {label:<{width}}  {value}")
+    print(f"\nwritten: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
