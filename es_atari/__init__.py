@@ -36,6 +36,7 @@ MuJoCo (Table 1), the same loop with another `Kind` (docs/mujoco.md):
     mlp.py            the 64-64 tanh MLP on a flat theta
     obstat.py         exact running observation statistics
     mujoco.py         the six -v5 tasks, the env wrapper, the episode runner
+    bench_mujoco.py   training's steps/s beside bare env.step (python -m es_atari.bench_mujoco)
 """
 
 from es_atari.threads import default_single_threaded
