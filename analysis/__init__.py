@@ -4,5 +4,5 @@ It reads run directories only (.hydra/config.yaml, status.json, progress.csv, ev
 run.json where present; schema in docs/run-logs.md), never the training code's internals, so a
 report can be rebuilt at any time from what runs left on disk:
 
-    python -m analysis runs/ --out report/
+    python -m analysis runs/results --out report/    # what `make report` runs
 """

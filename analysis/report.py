@@ -381,7 +381,7 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
         "`analysis/reference/README.md`.\n"
     )
     md.append("## Regenerate\n")
-    md.append(f"```\n{command}\nmake report   # the same for runs/ -> report/\n```\n")
+    md.append(f"```\n{command}\n```\n")  # make report runs it for runs/results -> report
     page = out / "README.md"
     page.write_text("\n".join(md))
     return page

@@ -13,7 +13,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from es_atari.config import ConfigError, register_configs, to_config
+from es_atari.config import ConfigError, register_configs, to_config, unreadable_override
 from es_atari.runlog import RunDirError, is_run_dir
 
 
@@ -47,7 +47,7 @@ def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     fresh = not is_run_dir(run_dir)
     from es_atari.evaluate import EvaluationError
-    from es_atari.rundir import Interrupted, TrainingStopped
+    from es_atari.rundir import Interrupted, RunDir, TrainingStopped
 
     try:
         to_config(cfg)  # an interpolation that fails is a ConfigError before anything is written
@@ -61,8 +61,7 @@ def main(cfg: DictConfig) -> None:
         sys.exit(128 + e.signum)
     except KeyboardInterrupt:
         print(
-            "stopped at once; the last checkpoint is kept. Run the same command to continue",
-            file=sys.stderr,
+            f"stopped at once; {RunDir(run_dir, {}, None).last_checkpoint_note()}", file=sys.stderr
         )
         sys.exit(130)
     except (ConfigError, RunDirError, EvaluationError) as e:
@@ -106,6 +105,10 @@ def _precheck(argv: list[str]) -> None:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
+    # hydra.* included: a run directory ending in seed=<n> is the usual slip
+    if (unreadable := unreadable_override(argv)) is not None:
+        print(f"error: {unreadable}", file=sys.stderr)
+        sys.exit(2)
     parser = OverridesParser.create()
     try:
         plain = [a for a in argv if not a.lstrip("+~").startswith("hydra")]
@@ -120,14 +123,6 @@ def _precheck(argv: list[str]) -> None:
             stop = ("Config search path", "full_key:", "To append to your config")
             cut = next((k for k, ln in enumerate(lines) if ln.startswith(stop)), None)
             parts += [ln for ln in lines[:cut] if ln not in parts]
-        if any(
-            w in " ".join(parts)
-            for w in ("LexerNoViableAlt", "mismatched input", "token recognition")
-        ):
-            parts.append(
-                "quote values with spaces, quotes or commas for Hydra, e.g. "
-                "'game=\"Montezuma'\\''s Revenge\"', or give the ALE id: game=MontezumaRevenge"
-            )
         if "env=mujoco" in argv and not {"policy=mlp", "es=mujoco"} <= set(argv):
             from es_atari.config import MUJOCO_GROUPS
 

@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 
 from es_atari import runlog
-from es_atari.config import Config
+from es_atari.config import Config, hydra_value
 from es_atari.procmem import TreeSampler
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -213,13 +213,32 @@ def measure_update(config: Config, n_params: int, population: int, reps: int) ->
     return {"update_s": float(np.median(times)), "update_s_all": times}
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--game", default="Pong", help="shorthand for the override game=...")
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """--workers and --generations, shared by both benchmarks."""
     parser.add_argument("--workers", type=int, default=None, help="default: one per core")
     parser.add_argument(
         "--generations", type=int, default=6, help="training generations per run (first skipped)"
     )
+
+
+def worker_count(args: argparse.Namespace) -> int | None:
+    """--workers (default: one per core), or None after a one-line error for a bad count."""
+    from es_atari.config import default_workers
+
+    workers = default_workers() if args.workers is None else args.workers
+    for flag, value, least in (("--workers", workers, 1), ("--generations", args.generations, 2)):
+        if value < least:
+            print(
+                f"error: {flag} {value} is invalid; valid: an integer >= {least}", file=sys.stderr
+            )
+            return None
+    return workers
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--game", default="Pong", help="shorthand for the override game=...")
+    add_run_arguments(parser)
     parser.add_argument("--ceiling-seconds", type=float, default=10.0)
     parser.add_argument("--policy-steps", type=int, default=2000)
     parser.add_argument("--out", default=None, help="JSON path (default: runs/bench/<game>.json)")
@@ -234,22 +253,21 @@ def main(argv: list[str] | None = None) -> int:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from es_atari.config import ConfigError, default_workers
+    from es_atari.config import ConfigError
     from es_atari.noise import ensure_table, table_path
     from es_atari.validation import validate
 
-    base = ("budget=local", "seed=0", f"game={args.game}", *args.overrides)
+    base = ("budget=local", "seed=0", f"game={hydra_value(args.game)}", *args.overrides)
     try:
         _, config = compose(*base)
         game = validate(config)
         # the `paper` budget as configured: the user's overrides are for the training runs
-        _, paper = compose("budget=paper", "seed=0", f"game={args.game}")
+        _, paper = compose("budget=paper", "seed=0", f"game={hydra_value(args.game)}")
     except (ConfigError, HydraException, OmegaConfBaseException) as e:
         print(f"error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2
-    workers = args.workers or default_workers()
-    if workers < 1 or args.generations < 2:
-        print("error: --workers >= 1 and --generations >= 2 are required", file=sys.stderr)
+    workers = worker_count(args)
+    if workers is None:
         return 2
     out_path = Path(args.out or f"runs/bench/{game.slug}.json")
     noise = config.es.noise

@@ -30,6 +30,7 @@ from typing import Any
 import pandas as pd
 
 from es_atari import runlog
+from es_atari.bench import add_run_arguments, worker_count
 
 
 def _bare_many(task: str, processes: int, seconds: float) -> float:
@@ -86,23 +87,18 @@ def measure_training(task: str, workers: int, generations: int, run_root: Path) 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="Hopper", help="one of es_atari/mujoco.py TASKS")
-    parser.add_argument("--workers", type=int, default=None, help="default: one per core")
-    parser.add_argument(
-        "--generations", type=int, default=6, help="training generations (the first skipped)"
-    )
+    add_run_arguments(parser)
     parser.add_argument("--bare-seconds", type=float, default=10.0)
     parser.add_argument("--out", default=None, help="JSON (default: runs/bench/mujoco-<task>.json)")
     args = parser.parse_args(argv)
 
-    from es_atari.config import default_workers
     from es_atari.mujoco import TASKS
 
     if args.task not in TASKS:
         print(f"error: --task {args.task!r} is invalid; valid: {', '.join(TASKS)}", file=sys.stderr)
         return 2
-    workers = args.workers or default_workers()
-    if workers < 1 or args.generations < 2:
-        print("error: --workers >= 1 and --generations >= 2 are required", file=sys.stderr)
+    workers = worker_count(args)
+    if workers is None:
         return 2
 
     def say(msg: str) -> None:

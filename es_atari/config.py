@@ -140,7 +140,10 @@ class ResumeConfig:
 
 MUJOCO = "mujoco"  # env.kind of a MuJoCo run
 # What to pass for a MuJoCo run, named in the refusal of a mixed config.
-MUJOCO_GROUPS = "env=mujoco policy=mlp es=mujoco and a MuJoCo budget (table1, mujoco_smoke)"
+# conf/budget/: the budgets written for one kind, whose es.* values would not fit the other
+ATARI_BUDGETS = ("smoke", "local", "survey", "paper")
+MUJOCO_BUDGETS = ("table1", "mujoco_smoke")
+MUJOCO_GROUPS = f"env=mujoco policy=mlp es=mujoco and a MuJoCo budget ({', '.join(MUJOCO_BUDGETS)})"
 
 
 @dataclass
@@ -314,3 +317,39 @@ def load_run_config(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) 
         schema[group] = OmegaConf.structured(node)
     merged = OmegaConf.merge(schema, migrate_saved_config(saved), OmegaConf.from_dotlist(overrides))
     return OmegaConf.to_object(merged)  # type: ignore[return-value]
+
+
+def hydra_value(value: str) -> str:
+    """`value` as a Hydra override value (the part after `key=`): bare where the grammar allows
+    it, else double-quoted, so that a path ending in seed=<n> or a name with a quote survives."""
+    if re.fullmatch(r"[\w/.-]+", value):
+        return value
+    # Inside quotes Hydra reads a backslash as an escape only before a quote or the end.
+    escaped = re.sub(r'(\\*)("|$)', lambda m: m[1] * 2 + ("\\" + m[2] if m[2] else ""), value)
+    return f'"{escaped}"'
+
+
+def unreadable_override(overrides: list[str]) -> str | None:
+    """One line for the first override Hydra's grammar refuses (which, why, and the quoted form
+    that it reads), or None when all parse."""
+    import shlex
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    parser = OverridesParser.create()
+    for arg in overrides:
+        try:
+            parser.parse_override(arg)
+        except (HydraException, OmegaConfBaseException) as e:
+            key, sep, value = arg.partition("=")
+            why = next((ln.strip() for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
+            if not sep:
+                return f"cannot read the override {arg!r} ({why}); an override is key=value"
+            fix = shlex.quote(f"{key}={hydra_value(value.strip(chr(39) + chr(34)))}")
+            ale = (
+                ", or give the ALE id: game=MontezumaRevenge" if key.lstrip("+~") == "game" else ""
+            )
+            return f"Hydra cannot read the override {arg!r} ({why}); quote its value: {fix}{ale}"
+    return None

@@ -20,7 +20,6 @@ import dataclasses
 import logging
 import os
 import platform
-import re
 import shlex
 import shutil
 import signal
@@ -37,7 +36,7 @@ from typing import Any
 from omegaconf import OmegaConf
 
 from es_atari import checkpoint, runlog
-from es_atari.config import Config, migrate_saved_config
+from es_atari.config import Config, hydra_value, migrate_saved_config
 
 log = logging.getLogger("es_atari")
 
@@ -103,13 +102,24 @@ class RunDir:
             args.append("hydra.mode=RUN")
         # The saved overrides are Hydra's own strings (a quoted value stays quoted); the path
         # is not: a sweep job's ends in seed=<n>, and Hydra reads a bare '=' as a syntax error.
-        args.append(f"hydra.run.dir={_hydra_string(str(self.path))}")
+        args.append(f"hydra.run.dir={hydra_value(str(self.path))}")
         return shlex.join(["python", "-m", "es_atari", *args])
 
     def last_checkpoint_note(self) -> str:
+        """What is left to continue from, and the command that does, when there is one."""
         latest = checkpoint.latest_valid(self.path)
-        where = f"generation {latest['generation']}" if latest else "none yet"
-        return f"the last checkpoint ({where}) is intact. Continue with: {self.resume_command()}"
+        if latest is not None:
+            return (
+                f"the last checkpoint (generation {latest['generation']}) is intact. "
+                f"Continue with: {self.resume_command()}"
+            )
+        if runlog.logged_generations(self.path) == 0:
+            return f"nothing was trained yet. Start it again with: {self.resume_command()}"
+        # open_run refuses logged generations without a checkpoint: their log is all that is left
+        return (
+            f"{self.path} has no checkpoint yet (checkpoint.every sets the first), so it cannot "
+            "be continued; run the same command with another hydra.run.dir to start again"
+        )
 
     @contextlib.contextmanager
     def outcome_recorded(self) -> Iterator[None]:
@@ -130,15 +140,6 @@ class RunDir:
                 self.status["traceback"] = traceback.format_exc()
             self.set_status(state=state)
             raise
-
-
-def _hydra_string(value: str) -> str:
-    """`value` as a Hydra override value: bare where the grammar allows it, else quoted."""
-    if re.fullmatch(r"[\w/.-]+", value):
-        return value
-    # Inside quotes Hydra reads a backslash as an escape only before a quote or the end.
-    escaped = re.sub(r'(\\*)("|$)', lambda m: m[1] * 2 + ("\\" + m[2] if m[2] else ""), value)
-    return f'"{escaped}"'
 
 
 def open_run(

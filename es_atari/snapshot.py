@@ -52,15 +52,15 @@ def select_theta(run_dir: Path, which: str | None) -> Theta:
         return Theta(final, None, _training_frames(run_dir))
     if which == "final":
         raise EvaluationError(
-            f"{run_dir} has no {runlog.FINAL_THETA_FILE}: the run has not finished training; "
+            f"{run_dir} has no {runlog.FINAL_THETA_FILE}: {_why_no_final(run_dir)}; "
             f"valid evaluate.checkpoint: {_choices(run_dir)}"
         )
     if which in (None, "", "null", "latest"):
         manifest = checkpoint.latest_valid(run_dir)
         if manifest is None:
             raise EvaluationError(
-                f"{run_dir} has no {runlog.FINAL_THETA_FILE} (the run has not finished "
-                f"training) and no valid checkpoint in {runlog.CHECKPOINT_DIR}/ to evaluate"
+                f"{run_dir} has no {runlog.FINAL_THETA_FILE} and no valid checkpoint in "
+                f"{runlog.CHECKPOINT_DIR}/ to evaluate: {_why_no_final(run_dir)}"
             )
         return _checkpoint_theta(manifest, Path(manifest["npz_path"]))
     try:
@@ -90,6 +90,20 @@ def _checkpoint_theta(manifest: dict[str, Any], npz: Path) -> Theta:
     driver = manifest.get("driver", {})
     frames = driver.get("frames")
     return Theta(npz, int(manifest["generation"]), frames, driver.get("obstat"))
+
+
+def _why_no_final(run_dir: Path) -> str:
+    """A finished run without its parameters is a copy (git holds logs, not parameters)."""
+    try:
+        finished = runlog.read_json(run_dir / runlog.STATUS_FILE).get("state") == "finished"
+    except (OSError, ValueError):
+        finished = False
+    if finished:
+        return (
+            "the run finished, but this copy holds its logs without its parameters (the "
+            "committed policies: README.md, 'Watching a trained policy')"
+        )
+    return "the run has not finished training"
 
 
 def _choices(run_dir: Path) -> str:

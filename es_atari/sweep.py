@@ -181,6 +181,17 @@ def main(argv: list[str] | None = None) -> int:
         if not root.is_dir():
             print(f"error: {root} is not a directory; valid: a sweep's directory", file=sys.stderr)
             return 2
+    from es_atari.config import unreadable_override
+
+    if root is None and (unreadable := unreadable_override(overrides)) is not None:
+        print(f"error: {unreadable}", file=sys.stderr)
+        return 2
+    if root is None and not any(a.startswith("+sweep=") for a in overrides):
+        names = sorted(
+            f.stem for f in (Path(__file__).resolve().parents[1] / "conf/sweep").glob("*.yaml")
+        )
+        print(f"error: +sweep=<name> is required; valid: {', '.join(names)}", file=sys.stderr)
+        return 2
     try:
         if root is not None:
             overrides = overrides_of(root)

@@ -8,8 +8,10 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from es_atari.config import (
+    ATARI_BUDGETS,
     BACKENDS,
     MUJOCO,
+    MUJOCO_BUDGETS,
     MUJOCO_GROUPS,
     PAIR_STARTS,
     RAY_ADDRESS,
@@ -205,6 +207,9 @@ def validate_mujoco(cfg: Config) -> Task:
     except KeyError:
         valid = f"a MuJoCo task with env=mujoco: {', '.join(TASKS)}"
         raise ConfigError(f"game={cfg.game!r} is invalid; valid: {valid}") from None
+    if cfg.budget.name in ATARI_BUDGETS:  # it set Atari's population and episode cap
+        valid = f"{', '.join(MUJOCO_BUDGETS)} with env=mujoco"
+        raise ConfigError(f"budget={cfg.budget.name} is invalid; valid: {valid}")
     env, pol, es = cfg.env, cfg.policy, cfg.es
     integer("seed", cfg.seed, 0)
     need(env.kind == MUJOCO, "env.kind", env.kind, MUJOCO)

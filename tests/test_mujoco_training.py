@@ -81,6 +81,10 @@ def test_mujoco_config_composes_typed_and_validates():
         (("policy=mlp", "budget=local"), "policy=mlp is invalid with env=atari"),
         ((*MUJOCO, "budget=mujoco_smoke", "game=Hopper", "es.wave_episodes=3"), "wave_episodes=3"),
         ((*MUJOCO, "budget=mujoco_smoke", "game=Hopper", "policy.ac_bins=x"), "policy.ac_bins"),
+        (
+            (*MUJOCO, "game=Hopper"),  # the default budget, local: Atari's population and cap
+            "budget=local is invalid; valid: table1, mujoco_smoke with env=mujoco",
+        ),
     ],
 )
 def test_mixed_or_bad_mujoco_configs_are_refused_in_one_line(overrides, needle):

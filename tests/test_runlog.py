@@ -125,3 +125,21 @@ def test_the_command_that_continues_a_run_survives_the_shell_and_hydras_parser(t
         "hydra.mode": "RUN",
         "hydra.run.dir": str(run_dir),
     }
+
+
+def test_a_stopped_run_without_a_checkpoint_is_not_offered_a_command_that_is_refused(tmp_path):
+    import shutil
+
+    from omegaconf import OmegaConf
+
+    from es_atari.rundir import RunDir
+    from tests.conftest import ROOT
+
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(OmegaConf.create(["game=Pong"]), tmp_path / ".hydra" / "overrides.yaml")
+    note = RunDir(tmp_path, {}, None).last_checkpoint_note()
+    assert note.startswith("nothing was trained yet. Start it again with: python -m es_atari")
+    smoke = ROOT / "runs" / "results" / "smoke" / "Pong" / "seed=0" / runlog.PROGRESS_FILE
+    shutil.copy(smoke, tmp_path / runlog.PROGRESS_FILE)  # logged generations, no checkpoint
+    note = RunDir(tmp_path, {}, None).last_checkpoint_note()
+    assert "Continue with" not in note and "has no checkpoint yet" in note

@@ -98,3 +98,13 @@ def test_status_lists_missing_jobs(tmp_path):
         cwd=ROOT,
     )
     assert out.returncode == 0 and "5 jobs: missing 5" in out.stdout
+
+
+def test_the_sweep_cli_refuses_a_missing_sweep_and_an_unreadable_override_in_one_line(tmp_path):
+    out = python_m("es_atari.sweep", "status", "game=Pong")
+    assert out.returncode == 2 and out.stderr.strip() == (
+        "error: +sweep=<name> is required; valid: all_games, mujoco_table1, quick, seeds"
+    )
+    out = python_m("es_atari.sweep", "list", "+sweep=quick", f"hydra.sweep.dir={tmp_path}/a=b")
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip().endswith(f"quote its value: 'hydra.sweep.dir=\"{tmp_path}/a=b\"'")

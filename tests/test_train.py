@@ -132,6 +132,23 @@ def test_bad_values_refused_in_one_line(tmp_path, override, needle):
     assert not (tmp_path / "r").exists()  # a refused command leaves nothing behind
 
 
+def test_an_override_hydra_cannot_read_is_named_with_the_quoted_form_that_it_can(tmp_path):
+    """A sweep job's directory ends in seed=<n>; unquoted, Hydra's grammar refuses it."""
+    import shlex
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    run_dir = tmp_path / "Pong" / "seed=0"
+    out = cli("budget=smoke", f"hydra.run.dir={run_dir}")
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert line.startswith(f"error: Hydra cannot read the override 'hydra.run.dir={run_dir}'")
+    suggested = shlex.split(line.rsplit("quote its value: ", 1)[1])
+    (override,) = OverridesParser.create().parse_overrides(suggested)
+    assert override.value() == str(run_dir)
+    assert not run_dir.exists() and not (tmp_path / "Pong").exists()
+
+
 def _noops(*overrides):
     cfg = OmegaConf.to_object(make_config(*SMOKE, *overrides))
     indices = np.arange(cfg.es.population // 2)

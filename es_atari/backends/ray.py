@@ -140,9 +140,15 @@ class RayBackend:
         cpus = ray.cluster_resources().get("CPU", 0.0)
         count = int(cpus // self._cpus) if workers is None else workers
         if count < 1 or count * self._cpus > cpus:
+            fits = int(cpus // self._cpus)
+            valid = (
+                f"backend.actors <= {fits}"
+                if fits >= 1
+                else f"backend.cpus_per_actor <= {cpus:g} (no actor of {self._cpus:g} CPUs fits)"
+            )
             raise WorkerError(
                 f"{count} actor(s) of backend.cpus_per_actor={self._cpus} CPU(s) do not fit the "
-                f"Ray cluster's {cpus:g} CPUs; valid: backend.actors <= {int(cpus // self._cpus)}"
+                f"Ray cluster's {cpus:g} CPUs; valid: {valid}"
             )
         return count
 
