@@ -1,9 +1,9 @@
 # @package _global_
-# One seed of every Table 2 game in one working day of a 2-core machine: 8M training frames a
-# game (8-11 minutes at the 12,000-16,000 frames/s measured on 2 cores, evaluation included:
-# about 10 hours for all 50). The local budget's population and episode cap, which put the most
-# tuning games clearly above random play for the same frames; the runs behind the choice and the
-# test used: docs/experiments.md ("The survey budget").
+# One seed of every Table 2 game in one working day of an idle 2-core machine: 8M training
+# frames a game, sized from the local runs' throughput; the local budget's population and episode
+# cap, which put the most tuning games clearly above random play for the same frames. The runs
+# behind the choice, the test used, and what a game costs on a slower machine:
+# docs/experiments.md ("The survey budget").
 #   python -m es_atari +sweep=all_games budget=survey seed=0
 budget:
   name: survey

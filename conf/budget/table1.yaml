@@ -5,8 +5,8 @@
 # Timesteps per task (budget.frames: for MuJoCo, frames are timesteps, every rollout counted,
 # evaluation rollouts included), from the paper's ES timesteps at the 100% level (Table 3,
 # analysis/reference/table3_paper.csv): 1.5x that for the four cheap tasks, so that a -v5 task
-# slower than -v1 still has room, and 1.0x for Hopper and Walker2d, 93% of the cost, so that the
-# whole table fits in about 6 hours on 2 cores. Sizing, from docs/mujoco.md's measured rollout
+# slower than -v1 still has room, and 1.0x for Hopper and Walker2d, 90% of the cost, so that the
+# whole table fits in about 5 hours on 2 cores. Sizing, from docs/mujoco.md's measured rollout
 # rates (steps/s, one process): HalfCheetah 4.32e6 / 14,830 = 4.9 min, Hopper 3.16e7 / 6,760 =
 # 78 min, InvertedDoublePendulum 8.09e6 / 11,390 = 11.8 min, InvertedPendulum 6.8e5 / 23,680 =
 # 0.5 min, Swimmer 2.09e6 / 10,790 = 3.2 min, Walker2d 3.79e7 / 6,200 = 102 min: 200 core-minutes
