@@ -15,7 +15,7 @@ game: Pong             # a Table 2 name ("Q*Bert", "Montezuma's Revenge") or an 
 seed: 0                # seeds theta's initialisation, noise indices, no-ops and the VBN batch
 
 checkpoint:
-  every: 10            # generations between checkpoints; one is also written at every exit
+  every: 10            # generations between checkpoints; one is also written at the start and every exit
   keep: 3              # newest checkpoints kept (a damaged newest one falls back to the next)
 
 # The Table 2 protocol (paper: "averaged over 10 re-runs with up to 30 random initial no-ops";

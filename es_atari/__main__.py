@@ -13,7 +13,13 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from es_atari.config import ConfigError, register_configs, to_config, unreadable_override
+from es_atari.config import (
+    ConfigError,
+    override_parser,
+    register_configs,
+    to_config,
+    unreadable_override,
+)
 from es_atari.runlog import RunDirError, is_run_dir
 
 
@@ -101,7 +107,6 @@ def _precheck(argv: list[str]) -> None:
     if any(arg.startswith("-") for arg in argv):
         return  # --help, --cfg, --multirun, ...: Hydra's own business
     from hydra import compose, initialize_config_dir
-    from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
@@ -109,10 +114,9 @@ def _precheck(argv: list[str]) -> None:
     if (unreadable := unreadable_override(argv)) is not None:
         print(f"error: {unreadable}", file=sys.stderr)
         sys.exit(2)
-    parser = OverridesParser.create()
     try:
         plain = [a for a in argv if not a.lstrip("+~").startswith("hydra")]
-        plain = [a for a in plain if not parser.parse_override(a).is_sweep_override()]
+        plain = [a for a in plain if not override_parser().parse_override(a).is_sweep_override()]
         conf = str(Path(__file__).resolve().parents[1] / "conf")
         with initialize_config_dir(version_base="1.3", config_dir=conf):
             compose(config_name="config", overrides=plain)

@@ -14,11 +14,13 @@ import copy
 import functools
 import os
 import re
+import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hydra.core.config_store import ConfigStore
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
@@ -116,7 +118,7 @@ class BackendConfig:
 
 @dataclass
 class CheckpointConfig:
-    every: int = MISSING  # generations between checkpoints (and one at every exit)
+    every: int = MISSING  # generations between checkpoints (and one at the start and every exit)
     keep: int = MISSING  # newest checkpoints kept
 
 
@@ -329,25 +331,28 @@ def hydra_value(value: str) -> str:
     return f'"{escaped}"'
 
 
+@functools.cache
+def override_parser() -> OverridesParser:
+    """Hydra's parser of command-line overrides (stateless; built once per process)."""
+    return OverridesParser.create()
+
+
 def unreadable_override(overrides: list[str]) -> str | None:
     """One line for the first override Hydra's grammar refuses (which, why, and the quoted form
     that it reads), or None when all parse."""
-    import shlex
-
-    from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    parser = OverridesParser.create()
     for arg in overrides:
         try:
-            parser.parse_override(arg)
+            override_parser().parse_override(arg)
         except (HydraException, OmegaConfBaseException) as e:
             key, sep, value = arg.partition("=")
             why = next((ln.strip() for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
             if not sep:
                 return f"cannot read the override {arg!r} ({why}); an override is key=value"
-            fix = shlex.quote(f"{key}={hydra_value(value.strip(chr(39) + chr(34)))}")
+            bare = value.strip("'\"")  # the user's own quotes, as the shell passed them
+            fix = shlex.quote(f"{key}={hydra_value(bare)}")
             ale = (
                 ", or give the ALE id: game=MontezumaRevenge" if key.lstrip("+~") == "game" else ""
             )

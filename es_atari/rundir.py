@@ -117,8 +117,9 @@ class RunDir:
             return f"nothing was trained yet. Start it again with: {self.resume_command()}"
         # open_run refuses logged generations without a checkpoint: their log is all that is left
         return (
-            f"{self.path} has no checkpoint yet (checkpoint.every sets the first), so it cannot "
-            "be continued; run the same command with another hydra.run.dir to start again"
+            f"{self.path} has no intact checkpoint (none was copied with it, or all are "
+            "damaged), so it cannot be continued; run the same command with another "
+            "hydra.run.dir to start again"
         )
 
     @contextlib.contextmanager

@@ -27,10 +27,10 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
 from es_atari import runlog
+from es_atari.config import override_parser, unreadable_override
 from es_atari.progress import Budget, duration, remaining
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -71,7 +71,7 @@ def jobs(overrides: list[str], root: Path | None = None) -> list[Job]:
     directories under `root` instead of the sweep's hydra.sweep.dir, if given)."""
     import es_atari.__main__  # noqa: F401  (the config schema and the slug resolver)
 
-    parser = OverridesParser.create()
+    parser = override_parser()
     with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
         fixed = [o for o in overrides if not parser.parse_override(o).is_sweep_override()]
         base = compose(config_name="config", overrides=fixed, return_hydra_config=True)
@@ -181,8 +181,6 @@ def main(argv: list[str] | None = None) -> int:
         if not root.is_dir():
             print(f"error: {root} is not a directory; valid: a sweep's directory", file=sys.stderr)
             return 2
-    from es_atari.config import unreadable_override
-
     if root is None and (unreadable := unreadable_override(overrides)) is not None:
         print(f"error: {unreadable}", file=sys.stderr)
         return 2

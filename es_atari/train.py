@@ -35,7 +35,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from es_atari import checkpoint, rundir, runlog, strategy, tensorboard
 from es_atari.atari_train import ATARI
-from es_atari.backends import Backend, WorkerError, make_backend
+from es_atari.backends import Backend, CapacityError, WorkerError, make_backend
 from es_atari.backends.recovery import checkpoint_restart
 from es_atari.checkpoint import DriverState
 from es_atari.config import Config, default_workers, es_params, kind, to_config
@@ -123,6 +123,8 @@ def _train(
             pipeline.finish(backend, run, driver, config)
         finally:
             backend.close()
+    except CapacityError as e:  # the same command would be refused again: no "Continue with"
+        raise TrainingStopped(str(e)) from e
     except (WorkerError, NonFiniteError) as e:
         raise TrainingStopped(f"{e}; {run.last_checkpoint_note()}") from e
     run.set_status(state="finished")
@@ -146,6 +148,10 @@ def run_generations(
     progress.load(keep_below=driver.generation)  # rows after the checkpoint are redone
     board = tensorboard.board(run.path, driver.frames)  # +logging=tensorboard; else a no-op
     clock = time.perf_counter() - driver.wall_s
+    if run.resume is None:
+        # The initial state too: a run killed before its first due checkpoint (a preempted
+        # job, a machine that stops) is then continued, not refused for its logged rows.
+        _checkpoint(backend, run, driver, config)
     while not rundir.budget_met(driver.generation, driver.frames, config):
         generation, cap, started = driver.generation, driver.episode_cap, time.perf_counter()
         indices = strategy.ask(params, generation, noise_size, n_params)  # ask

@@ -187,7 +187,7 @@ def test_non_finite_numbers_stop_the_run_before_they_are_checkpointed(tmp_path, 
         train(config, d)
     assert "the last checkpoint (generation 1) is intact" in str(e.value)
     assert "\n" not in str(e.value)
-    assert checkpoint.checkpoints(d) == [1] and rows(d) == 1
+    assert checkpoint.checkpoints(d) == [0, 1] and rows(d) == 1  # the start and generation 1
     with np.load(checkpoint.npz_path(d, 1)) as ckpt:
         assert np.isfinite(ckpt["theta"]).all()
     assert runlog.read_json(d / runlog.STATUS_FILE)["state"] == "failed"

@@ -97,6 +97,9 @@ def test_two_node_cluster_matches_serial_refuses_a_table_unlike_the_drivers_and_
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["refused"].startswith("node 127.0.0.1: noise table ")
     assert "differs from the driver's" in report["refused"] and "\n" not in report["refused"]
+    # more actors than the cluster holds: a setting to change, so no "Continue with"
+    assert report["too_many"].startswith("3 actor(s) of backend.cpus_per_actor=1")
+    assert report["too_many"].endswith("the Ray cluster's 2 CPUs; valid: backend.actors <= 2")
     assert report["nodes"] == 2 and len(set(report["actor_nodes"])) == 2  # one actor per node
     assert shas(d) == shas(serial), out.stdout[-2000:]
     df = pd.read_csv(d / "progress.csv")
@@ -192,6 +195,15 @@ def _scenario(name: str, run_dir: Path, address: str, report: dict) -> None:
         f"budget.generations={GENERATIONS}",
     )
     if name == "train":
+        from es_atari.rundir import TrainingStopped
+
+        too_many = make_config(
+            *SMOKE, "backend=ray", f"backend.address={address}", "backend.actors=3"
+        )
+        try:
+            train(too_many, run_dir.parent / "too-many")
+        except TrainingStopped as e:
+            report["too_many"] = str(e)
         noise = config.es.noise
         unlike = functools.partial(verify_table, noise.cache_dir, noise.size, noise.seed, "0" * 64)
         try:

@@ -107,6 +107,28 @@ def test_sigkill_at_random_points_then_resume_is_bit_identical(tmp_path, referen
 
 
 @pytest.mark.slow
+def test_a_run_killed_before_its_first_due_checkpoint_is_continued(tmp_path, reference):
+    """A job preempted early (checkpoint.every not yet reached) continues from its start."""
+    d = tmp_path / "run"
+    proc = subprocess.Popen(
+        command(d, "budget.generations=6", "checkpoint.every=100"),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 120
+    while proc.poll() is None and rows(d) < 2 and time.time() < deadline:
+        time.sleep(0.05)
+    proc.kill()  # SIGKILL: no exit checkpoint
+    proc.wait()
+    assert rows(d) >= 1 and checkpoint.checkpoints(d) == [0]
+    out = run_cli(d, "budget.generations=6", "checkpoint.every=100")
+    assert out.returncode == 0, out.stderr
+    assert "resuming" in out.stdout + out.stderr
+    assert shas(d) == shas(reference)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, signum):
     d = tmp_path / "run"

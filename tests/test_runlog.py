@@ -142,4 +142,4 @@ def test_a_stopped_run_without_a_checkpoint_is_not_offered_a_command_that_is_ref
     smoke = ROOT / "runs" / "results" / "smoke" / "Pong" / "seed=0" / runlog.PROGRESS_FILE
     shutil.copy(smoke, tmp_path / runlog.PROGRESS_FILE)  # logged generations, no checkpoint
     note = RunDir(tmp_path, {}, None).last_checkpoint_note()
-    assert "Continue with" not in note and "has no checkpoint yet" in note
+    assert "Continue with" not in note and "has no intact checkpoint" in note

@@ -46,6 +46,11 @@ class WorkerError(RuntimeError):
         self.details = details
 
 
+class CapacityError(WorkerError):
+    """The workers asked for do not fit what the machines offer: a setting to change, not a
+    failure to recover from or a run to continue."""
+
+
 class WorkerDied(WorkerError):
     """The worker's process (or its node) is gone; a replacement may take its place."""
 

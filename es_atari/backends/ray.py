@@ -38,7 +38,7 @@ import ray
 from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from es_atari.backends import WorkerDied, WorkerError, remote_method
+from es_atari.backends import CapacityError, WorkerDied, WorkerError, remote_method
 from es_atari.backends.recovery import Recovery, Replayed, Restart
 from es_atari.threads import THREAD_ENV, pin_threads
 
@@ -146,7 +146,7 @@ class RayBackend:
                 if fits >= 1
                 else f"backend.cpus_per_actor <= {cpus:g} (no actor of {self._cpus:g} CPUs fits)"
             )
-            raise WorkerError(
+            raise CapacityError(
                 f"{count} actor(s) of backend.cpus_per_actor={self._cpus} CPU(s) do not fit the "
                 f"Ray cluster's {cpus:g} CPUs; valid: {valid}"
             )
