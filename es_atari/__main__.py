@@ -5,12 +5,14 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import shlex
 import shutil
 import sys
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from es_atari.config import (
@@ -61,7 +63,7 @@ def main(cfg: DictConfig) -> None:
         train(cfg, run_dir, files)
     except TrainingStopped as e:
         print(f"error: {e}", file=sys.stderr)
-        sys.exit(1)
+        _job_failed(1)
     except Interrupted as e:
         print(str(e), file=sys.stderr)
         sys.exit(128 + e.signum)
@@ -78,7 +80,42 @@ def main(cfg: DictConfig) -> None:
             shutil.rmtree(run_dir, ignore_errors=True)
             with contextlib.suppress(OSError):  # and the date folder Hydra made for it, if empty
                 run_dir.parent.rmdir()
-        sys.exit(2)
+        _job_failed(2)
+
+
+def _job_failed(code: int) -> None:
+    """Exit with `code`, unless this is one job of a sweep: its other jobs are independent runs
+    (as they are under Slurm), so they go on, and the sweep's end names every job that did not
+    finish (`_sweep_outcome`). A signal still stops the whole sweep."""
+    if HydraConfig.get().mode != RunMode.MULTIRUN:
+        sys.exit(code)
+    print("(the sweep goes on with its other jobs)", file=sys.stderr)
+
+
+def _sweep_outcome(argv: list[str]) -> int:
+    """After a sweep: 1, with one line naming them, if any of its jobs did not finish; else 0.
+    A single run ends in main() itself."""
+    flags = {a for a in argv if a.startswith("-")}
+    if flags - {"-m", "--multirun"}:
+        return 0  # --help, --cfg, ...: nothing was run
+    from es_atari import sweep
+
+    overrides = [a for a in argv if not a.startswith("-")]
+    if not flags and not sweep.is_multirun(overrides):
+        return 0
+    found = sweep.jobs(overrides)
+    states = [(job, sweep.job_state(job.run_dir)["state"]) for job in found]
+    left = [f"{' '.join(job.overrides)} ({state})" for job, state in states if state != "done"]
+    if not left:
+        return 0
+    named = ", ".join(left[:10]) + (f" and {len(left) - 10} more" if len(left) > 10 else "")
+    status = shlex.join(["python", "-m", "es_atari.sweep", "status", *overrides])
+    print(
+        f"error: {len(left)} of {len(found)} jobs did not finish: {named}. Each one's error is "
+        f"above; {status} shows every job's state",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def _preflight(argv: list[str]) -> None:
@@ -139,3 +176,4 @@ if __name__ == "__main__":
     _preflight(sys.argv[1:])
     _precheck(sys.argv[1:])
     main()
+    sys.exit(_sweep_outcome(sys.argv[1:]))

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.types import RunMode
 from omegaconf import OmegaConf
 
 from es_atari import runlog
@@ -64,6 +65,16 @@ def overrides_of(sweep_dir: Path) -> list[str]:
         f"{sweep_dir} holds no multirun.yaml and is not runs/sweeps/<sweep>/<budget>; valid "
         f"sweeps: {', '.join(names)}. Or pass the sweep's overrides: status +sweep=<name> ..."
     )
+
+
+def is_multirun(overrides: list[str]) -> bool:
+    """Whether `python -m es_atari <overrides>` runs a sweep (a sweep file sets hydra.mode)."""
+    import es_atari.__main__  # noqa: F401  (the config schema and the slug resolver)
+
+    plain = [o for o in overrides if not override_parser().parse_override(o).is_sweep_override()]
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
+        cfg = compose(config_name="config", overrides=plain, return_hydra_config=True)
+    return cfg.hydra.mode == RunMode.MULTIRUN
 
 
 def jobs(overrides: list[str], root: Path | None = None) -> list[Job]:

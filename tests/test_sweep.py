@@ -83,6 +83,18 @@ def test_two_game_smoke_sweep_runs_and_relaunch_retrains_nothing(tmp_path):
     assert not any(c.startswith("ours_smoke") for c in table.columns)
 
 
+@pytest.mark.slow
+def test_a_failing_job_does_not_stop_the_sweep_whose_end_names_it(tmp_path):
+    sweep = ["+sweep=quick", "budget=smoke", "game=NoSuchGame,Pong", "budget.generations=1"]
+    out = python_m("es_atari", *sweep, "evaluate.at_end=false", f"hydra.sweep.dir={tmp_path}")
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert "error: unknown game 'NoSuchGame'" in out.stderr  # the job's own error, as it happened
+    assert job_state(tmp_path / "Pong/seed=0")["state"] == "done"  # the next job still ran
+    last = out.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: 1 of 2 jobs did not finish: game=NoSuchGame seed=0 (missing).")
+    assert "python -m es_atari.sweep status +sweep=quick" in last
+
+
 def test_status_lists_missing_jobs(tmp_path):
     out = subprocess.run(
         [
