@@ -1,0 +1,72 @@
+"""The trained policies committed under runs/results/ (README.md, "Watching a trained policy") are
+the ones their logs describe, and a fresh clone can play one."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from es_atari import runlog
+from es_atari.strategy import sha256_of
+from tests.conftest import ROOT, python_m
+
+RESULTS = ROOT / "runs" / "results"
+POLICIES = sorted(p.parent for p in RESULTS.glob(f"*/*/seed=*/{runlog.FINAL_THETA_FILE}"))
+
+
+def _last_logged_sha(run_dir: Path) -> str:
+    with (run_dir / runlog.PROGRESS_FILE).open(newline="") as f:
+        return list(csv.DictReader(f))[-1]["theta_sha256"]
+
+
+def test_trained_policies_are_committed():
+    # The survey's first: Beam Rider, 65.7% of the paper ES's gain over random (README.md).
+    assert RESULTS / "survey" / "BeamRider" / "seed=0" in POLICIES
+
+
+@pytest.mark.parametrize("run_dir", POLICIES, ids=lambda d: str(d.relative_to(RESULTS)))
+def test_a_committed_theta_is_the_one_its_run_logged_and_evaluated(run_dir: Path):
+    theta = np.load(run_dir / runlog.FINAL_THETA_FILE)
+    assert theta.dtype == np.float32 and theta.ndim == 1
+    digest = sha256_of(theta)
+    assert digest == _last_logged_sha(run_dir)
+    assert digest == json.loads((run_dir / runlog.EVAL_FILE).read_text())["theta_sha256"]
+    assert (run_dir / runlog.REFERENCE_BATCH_FILE).exists(), "VBN needs its reference batch"
+    # Nothing else heavy rides along: checkpoints are never committed.
+    assert not (run_dir / runlog.CHECKPOINT_DIR).exists()
+
+
+def test_the_committed_policies_stay_small():
+    total = sum(
+        (d / name).stat().st_size
+        for d in POLICIES
+        for name in (runlog.FINAL_THETA_FILE, runlog.REFERENCE_BATCH_FILE)
+    )
+    assert total < 40e6, f"{total / 1e6:.1f} MB of committed policies"
+
+
+def test_a_fresh_clone_plays_and_records_a_committed_policy(tmp_path):
+    """The README's command, cut to one short episode, written outside the committed run."""
+    run_dir = POLICIES[0]
+    before = hashlib.sha256((run_dir / runlog.EVAL_FILE).read_bytes()).hexdigest()
+    out = python_m(
+        "es_atari.evaluate",
+        str(run_dir),
+        "evaluate.episodes=1",
+        "evaluate.max_frames=2000",
+        "evaluate.video=true",
+        "evaluate.video_max_steps=100",
+        f"evaluate.out={tmp_path}",
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    report = json.loads((tmp_path / runlog.EVAL_FILE).read_text())
+    assert report["theta_sha256"] == _last_logged_sha(run_dir)
+    assert report["protocol"]["table2"] is False  # a shortened protocol says so
+    assert (tmp_path / runlog.VIDEO_FILE).stat().st_size > 0
+    # The committed evaluation is left as it was.
+    assert hashlib.sha256((run_dir / runlog.EVAL_FILE).read_bytes()).hexdigest() == before
