@@ -41,10 +41,10 @@ def run_cli(run_dir: Path, *extra: str, timeout: float = 180) -> subprocess.Comp
     )
 
 
-def start(run_dir: Path) -> subprocess.Popen:
+def start(run_dir: Path, *extra: str) -> subprocess.Popen:
     """The 6-generation run in the background, its output captured."""
     return subprocess.Popen(
-        command(run_dir, "budget.generations=6"),
+        command(run_dir, "budget.generations=6", *extra),
         cwd=ROOT,
         text=True,
         stdout=subprocess.PIPE,
@@ -110,12 +110,7 @@ def test_sigkill_at_random_points_then_resume_is_bit_identical(tmp_path, referen
 def test_a_run_killed_before_its_first_due_checkpoint_is_continued(tmp_path, reference):
     """A job preempted early (checkpoint.every not yet reached) continues from its start."""
     d = tmp_path / "run"
-    proc = subprocess.Popen(
-        command(d, "budget.generations=6", "checkpoint.every=100"),
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    proc = start(d, "checkpoint.every=100")
     deadline = time.time() + 120
     while proc.poll() is None and rows(d) < 2 and time.time() < deadline:
         time.sleep(0.05)
