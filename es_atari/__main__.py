@@ -48,11 +48,16 @@ def _hydra_files() -> dict[str, str]:
     }
 
 
+# The modes of the jobs main() ran in this process (Hydra clears its config after each job).
+_MODES: set[RunMode] = set()
+
+
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> None:
     from es_atari.train import train
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    _MODES.add(HydraConfig.get().mode)
     fresh = not is_run_dir(run_dir)
     from es_atari.evaluate import EvaluationError
     from es_atari.rundir import Interrupted, RunDir, TrainingStopped
@@ -101,7 +106,10 @@ def _sweep_outcome(argv: list[str]) -> int:
     from es_atari import sweep
 
     overrides = [a for a in argv if not a.startswith("-")]
-    if not flags and not sweep.is_multirun(overrides):
+    if _MODES:  # the job(s) ran in this process: their mode says, with no compose
+        if RunMode.MULTIRUN not in _MODES:
+            return 0
+    elif not flags and not sweep.is_multirun(overrides):  # jobs ran elsewhere (joblib, Slurm)
         return 0
     found = sweep.jobs(overrides)
     states = [(job, sweep.job_state(job.run_dir)["state"]) for job in found]
