@@ -1,10 +1,11 @@
 """Copy each finished survey game from the sweep directory into runs/results/survey and commit it.
 
 What a game brings: its logs, config and evaluation (progress.csv, run.json, status.json,
-train.log, eval.json), never checkpoints. Its trained policy (theta_final.npy and the VBN
-reference batch) comes too when the game is clearly above random play (analysis/tables.py
-`above_random`, the report's test) and either beats the paper's ES or reaches at least half of its
-gain over random play, at most MAX_POLICIES games in all (about 4 MB each).
+train.log, eval.json, .hydra/ and any earlier evaluations/), never checkpoints. Its trained
+policy (theta_final.npy and the VBN reference batch) comes too when the game is clearly above
+random play (analysis/tables.py `above_random`, the report's test) and either beats the paper's
+ES or reaches at least half of its gain over random play, at most MAX_POLICIES games in all
+(about 4 MB each).
 
     .venv/bin/python -m experiments.survey.collect SURVEY_DIR [--watch SECONDS] [--no-commit]
 
@@ -28,6 +29,7 @@ from analysis.tables import above_random, table2
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "runs/results/survey"
 LOGS = ("progress.csv", "run.json", "status.json", "train.log", "eval.json")
+LOG_DIRS = (".hydra", "evaluations")  # the config in force (and each resume's); earlier evals
 POLICY = ("theta_final.npy", "vbn_reference.npz")
 MAX_POLICIES = 6
 MIN_SHARE = 0.5
@@ -79,6 +81,9 @@ def collect(run_dir: Path, commit: bool) -> bool:
     dest.mkdir(parents=True, exist_ok=True)
     for name in LOGS:
         shutil.copy2(run_dir / name, dest / name)
+    for name in LOG_DIRS:
+        if (run_dir / name).is_dir():
+            shutil.copytree(run_dir / name, dest / name, dirs_exist_ok=True)
     evaluation = json.loads((run_dir / "eval.json").read_text())
     title = (
         f"Survey: {run_dir.parent.name} at budget=survey, {run_dir.name.replace('=', ' ')}: "
