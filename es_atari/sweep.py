@@ -19,16 +19,20 @@ before that, from its path: runs/sweeps/<sweep>/<budget> is `+sweep=<sweep> budg
 
 from __future__ import annotations
 
+import copy
+import functools
 import json
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from hydra import compose, initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.override_parser.types import OverrideType
 from hydra.types import RunMode
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from es_atari import runlog
 from es_atari.config import override_parser, unreadable_override
@@ -97,16 +101,65 @@ def jobs(overrides: list[str], root: Path | None = None) -> list[Job]:
         fixed = [o for o in overrides if o not in varying]
         parsed = parser.parse_overrides([f"{k}={v}" for k, v in params.items()] + varying)
         batches = BasicSweeper.split_arguments(parsed, max_batch_size=None)
+        shared: dict[tuple[str, ...], Any] = {}  # group choices -> their composed tree
         out = []
         for job in (j for batch in batches for j in batch):
-            cfg = compose(
-                config_name="config", overrides=fixed + list(job), return_hydra_config=True
-            )
+            cfg = _job_config(fixed, list(job), shared)
             top = root if root is not None else Path(cfg.hydra.sweep.dir)
             budget = Budget(int(cfg.budget.frames), cfg.budget.generations)
             at_once = int(OmegaConf.select(cfg, "hydra.launcher.n_jobs", default=1) or 1)
             out.append(Job(tuple(job), top / str(cfg.hydra.sweep.subdir), budget, at_once))
         return out
+
+
+# What jobs() reads of a job's config.
+_READ = (
+    "hydra.sweep.dir",
+    "hydra.sweep.subdir",
+    "budget.frames",
+    "budget.generations",
+    "hydra.launcher.n_jobs",
+)
+
+
+def _read(cfg: DictConfig) -> tuple[str, ...]:
+    return tuple(str(OmegaConf.select(cfg, path, default=None)) for path in _READ)
+
+
+def _job_config(fixed: list[str], job: list[str], shared: dict[tuple[str, ...], Any]) -> Any:
+    """The job's config, as jobs() reads it. Hydra's compose takes 0.1-0.3 s (150 jobs: 30 s),
+    and a plain value override (`seed=1`) does to the composed tree what OmegaConf.update does:
+    so jobs that differ only in values share one compose per set of config-group choices. The
+    first such job is composed in full as well and compared, so a sweep whose directories read
+    more than the tree (hydra's job.override_dirname) composes every job."""
+    parser = override_parser()
+    groups, values = [], []
+    for text in job:
+        o = parser.parse_override(text)
+        plain = (
+            o.type == OverrideType.CHANGE
+            and o.package is None
+            and not o.key_or_group.startswith("hydra")
+            and not (CONF / o.key_or_group.replace(".", "/")).is_dir()
+        )
+        (values if plain else groups).append((text, o))
+    key = tuple(fixed + [text for text, _ in groups])
+    full = functools.partial(
+        compose, config_name="config", overrides=fixed + job, return_hydra_config=True
+    )
+    if key not in shared:
+        base = compose(config_name="config", overrides=list(key), return_hydra_config=True)
+        cfg = full()
+        shared[key] = base if _read(_updated(base, values)) == _read(cfg) else None
+        return cfg
+    return full() if shared[key] is None else _updated(shared[key], values)
+
+
+def _updated(base: Any, values: list[tuple[str, Any]]) -> Any:
+    cfg = copy.deepcopy(base)
+    for _, o in values:
+        OmegaConf.update(cfg, o.key_or_group, o.value(), merge=False)
+    return cfg
 
 
 def job_state(run_dir: Path) -> dict[str, object]:

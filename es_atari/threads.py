@@ -21,7 +21,8 @@ def default_single_threaded() -> None:
 
 
 def single_threaded_children() -> None:
-    """For processes started from here on: inherited by spawned workers before numpy loads."""
+    """For processes started from here on (the pool's fork server and so its workers), before
+    numpy loads in them."""
     os.environ.update({name: "1" for name in THREAD_ENV})
 
 

@@ -33,3 +33,18 @@ def python_m(*args: str, timeout: float = 300, cwd: Path = ROOT) -> subprocess.C
     return subprocess.run(
         [sys.executable, "-m", *args], capture_output=True, text=True, cwd=cwd, timeout=timeout
     )
+
+
+def pool_worker_pids(driver_pid: int) -> list[int]:
+    """The pids of a driver's pool workers: the children of its fork server
+    (es_atari/backends/pool.py), oldest first."""
+    import psutil
+
+    workers = []
+    for child in psutil.Process(driver_pid).children(recursive=True):
+        try:
+            if "forkserver" in " ".join(child.parent().cmdline()):
+                workers.append(child)
+        except (psutil.NoSuchProcess, AttributeError):  # gone meanwhile
+            continue
+    return [p.pid for p in sorted(workers, key=lambda p: p.create_time())]

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import psutil
 import pytest
 
 from es_atari import checkpoint, runlog, strategy
@@ -23,7 +22,7 @@ from es_atari.rundir import TrainingStopped
 from es_atari.train import train
 
 from . import test_resume
-from .conftest import ROOT, make_config
+from .conftest import ROOT, make_config, pool_worker_pids
 from .test_resume import BASE, command, rows, shas
 from .workers import Counter, restart
 
@@ -99,9 +98,11 @@ def test_a_replacement_that_disagrees_and_too_many_deaths_stop_in_one_line(tmp_p
     counters.broadcast("add", 5)
     counters.call("checkpoint", 4)  # a wrong restart point: replaying what follows catches it
     counters.broadcast("add", 1)
-    counters.map([("die", str(tmp_path / "a")), ("sleep", 0)])  # the live worker plays both
     with pytest.raises(WorkerError, match=r"^worker \d \(pid \d+\) disagrees with the live"):
-        counters.broadcast("add", 1)  # the replacement must have joined first
+        # Caught when the replacement has replayed: during the map if it joins that soon (a
+        # forked worker starts in milliseconds), else before the next broadcast.
+        counters.map([("die", str(tmp_path / "a")), ("sleep", 0)])
+        counters.broadcast("add", 1)
     counters.close()
     backend = make_backend("pool", Counter, 2, max_failures=1)
     try:
@@ -123,14 +124,10 @@ def _kill_a_worker_after(proc: subprocess.Popen, run_dir: Path, generations: int
         while time.time() < deadline and rows(run_dir) < generations and proc.poll() is None:
             time.sleep(0.05)
         time.sleep(0.3)
-        workers = [
-            c
-            for c in psutil.Process(proc.pid).children()
-            if "spawn_main" in " ".join(c.cmdline()) and "resource_tracker" not in c.cmdline()
-        ]
+        workers = pool_worker_pids(proc.pid)
         if workers and proc.poll() is None:
-            killed.append(workers[-1].pid)
-            os.kill(workers[-1].pid, signal.SIGKILL)
+            killed.append(workers[-1])
+            os.kill(workers[-1], signal.SIGKILL)
 
     threading.Thread(target=kill, daemon=True).start()
     return killed

@@ -18,7 +18,7 @@ import pytest
 
 from es_atari import checkpoint, runlog
 
-from .conftest import ROOT, make_config, python_m
+from .conftest import ROOT, make_config, pool_worker_pids, python_m
 
 BASE = (
     "budget=smoke",
@@ -161,11 +161,6 @@ def test_second_sigint_stops_at_once_keeping_the_last_checkpoint(tmp_path, refer
     assert shas(d) == shas(reference)
 
 
-def _worker_pids(pid: int) -> list[int]:
-    children = psutil.Process(pid).children(recursive=True)
-    return [p.pid for p in children if "spawn_main" in " ".join(p.cmdline())]
-
-
 def _kill_a_worker_in_generation_2(run_dir: Path, *extra: str) -> tuple[subprocess.Popen, int]:
     proc = subprocess.Popen(
         command(run_dir, "budget.generations=4", "backend.workers=2", *extra),
@@ -178,7 +173,7 @@ def _kill_a_worker_in_generation_2(run_dir: Path, *extra: str) -> tuple[subproce
     while rows(run_dir) < 2 and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
     time.sleep(0.3)  # generation 2 is under way (the checkpoint of 1 is written)
-    workers = _worker_pids(proc.pid)
+    workers = pool_worker_pids(proc.pid)
     assert len(workers) == 2 and proc.poll() is None
     psutil.Process(workers[1]).send_signal(signal.SIGKILL)
     return proc, workers[1]

@@ -8,6 +8,7 @@ import sys
 import pandas as pd
 import pytest
 
+from es_atari import sweep
 from es_atari.games import all_games, resolve_game
 from es_atari.sweep import job_state, jobs
 
@@ -45,6 +46,24 @@ def test_sweep_overrides_compose_as_hydra_users_expect():
     assert [str(j.run_dir) for j in seeds] == [
         f"runs/sweeps/seeds/local/Breakout/seed={s}" for s in range(5)
     ]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["+sweep=mujoco_table1"],  # budget.frames read per task from the budget's table
+        ["+sweep=all_games", "game=Pong,Breakout", "budget=smoke,survey", "seed=0,1"],
+        ["+sweep=quick", "+launcher=parallel", "budget.frames=5000"],
+    ],
+)
+def test_jobs_that_share_one_compose_are_the_jobs_of_a_compose_each(overrides, monkeypatch):
+    shared = jobs(overrides)
+
+    def compose_each(fixed, job, _shared):
+        return sweep.compose(config_name="config", overrides=fixed + job, return_hydra_config=True)
+
+    monkeypatch.setattr(sweep, "_job_config", compose_each)
+    assert shared == jobs(overrides)
 
 
 def test_slurm_launcher_config_composes():

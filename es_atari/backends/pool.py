@@ -3,8 +3,11 @@
 Each worker process builds its own worker object from the factory (a Replica: theta from the
 seed, the noise table memory-mapped, the VBN batch read from the run directory). Messages are
 pickled by hand so their bytes can be counted: per generation a training worker exchanges a few
-kilobytes, never a parameter vector. Workers are started with "spawn" (no inherited torch or
-emulator state) and with one BLAS/OpenMP thread each.
+kilobytes, never a parameter vector. Workers are forked from CPython's "forkserver", a server
+process that imported the heavy libraries once (PRELOAD) and did nothing else: a worker inherits
+no torch, emulator or driver state, as a spawned one would, but starts without re-importing
+torch (about 4 s of a core each, for every worker and every replacement). One BLAS/OpenMP
+thread each.
 
 The wire protocol, driver -> worker:
     ("run", task)              answered ("ok", worker.run(task))
@@ -37,6 +40,8 @@ from es_atari.backends.recovery import READY, Recovery, Replayed, Restart
 from es_atari.threads import pin_threads, single_threaded_children
 
 MESSAGE_KINDS = ("run", "call", "stop")
+# What the fork server imports before it forks any worker; a module not installed is skipped.
+PRELOAD = ["numpy", "torch", "cv2", "numba", "gymnasium", "ale_py"]
 
 
 def _send(conn: Connection, msg: object) -> int:
@@ -159,8 +164,8 @@ class PoolBackend:
         if workers is None or workers < 1:
             raise ValueError(f"workers={workers}; valid: an integer >= 1")
         single_threaded_children()
-        # A spawned child re-applies its parent's global start method; inside a joblib (loky)
-        # sweep job that is "loky", which a plain child cannot set. Make it plain spawn.
+        # A child re-applies its parent's global start method; inside a joblib (loky) sweep job
+        # that is "loky", which a plain child cannot set. Make it plain spawn.
         if multiprocessing.get_start_method(allow_none=True) not in (
             None,
             "spawn",
@@ -168,7 +173,8 @@ class PoolBackend:
             "forkserver",
         ):
             multiprocessing.set_start_method("spawn", force=True)
-        self._ctx = get_context("spawn")
+        self._ctx = get_context("forkserver")
+        self._ctx.set_forkserver_preload(PRELOAD)  # once per process: a started server stays
         self._recovery = Recovery(factory, max_failures, restart)
         self._workers = [_Worker(i, self._ctx, factory) for i in range(workers)]
         self.workers = workers
