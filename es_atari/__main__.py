@@ -7,6 +7,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import sys
 from pathlib import Path
 
@@ -70,9 +71,11 @@ def main(cfg: DictConfig) -> None:
         print(f"error: {e}", file=sys.stderr)
         _job_failed(1)
     except Interrupted as e:
+        _stopped()
         print(str(e), file=sys.stderr)
         sys.exit(128 + e.signum)
     except KeyboardInterrupt:
+        _stopped()
         print(
             f"stopped at once; {RunDir(run_dir, {}, None).last_checkpoint_note()}", file=sys.stderr
         )
@@ -86,6 +89,13 @@ def main(cfg: DictConfig) -> None:
             with contextlib.suppress(OSError):  # and the date folder Hydra made for it, if empty
                 run_dir.parent.rmdir()
         _job_failed(2)
+
+
+def _stopped() -> None:
+    """The run has stopped and status.json says so: a further Ctrl-C during the exit (a few
+    seconds while the workers and the libraries shut down) has nothing left to stop, and would
+    only print a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _job_failed(code: int) -> None:

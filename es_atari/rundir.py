@@ -128,19 +128,36 @@ class RunDir:
         try:
             yield
         except Interrupted as e:
-            self.set_status(state="interrupted")
+            with _ctrl_c_ignored():
+                self.set_status(state="interrupted")
             log.warning("%s", e)
             if e.chained is not None:  # e.g. submitit: requeue the job, then exit
                 log.warning("passing %s on to the handler it had before", _name(e.signum))
                 e.chained(e.signum, None)
             raise
         except BaseException as e:
-            state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
-            self.status["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
-            if state == "failed":
-                self.status["traceback"] = traceback.format_exc()
-            self.set_status(state=state)
+            with _ctrl_c_ignored():
+                state = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
+                self.status["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
+                if state == "failed":
+                    self.status["traceback"] = traceback.format_exc()
+                self.set_status(state=state)
             raise
+
+
+@contextlib.contextmanager
+def _ctrl_c_ignored() -> Iterator[None]:
+    """While the outcome is written: a Ctrl-C then (the run is ending anyway) would stop the
+    write and leave status.json saying "running"."""
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: signals are not ours to handle
+        previous = None
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def open_run(

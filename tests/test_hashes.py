@@ -23,16 +23,15 @@ SMOKE_SHA256 = [
 ]
 SMOKE_FRAMES = [4945, 9922, 14828]
 
-# The first 5 generations of `make reproduce GAME=Pong` (the `local` budget, seed 0): the
-# full network, the 250M-value noise table, 40 episodes under the 1,000-step cap.
+# The first 3 generations of `make reproduce GAME=Pong` (the `local` budget, seed 0): the
+# full network, the 250M-value noise table, 40 episodes under the 1,000-step cap
+# (three updates: each generation more costs the suite about 15 s of both cores).
 LOCAL_SHA256 = [
     "1bab724768692a562ffc407c6065fca248ce74b85677b6e94295c3f4c12fc38b",
     "e7ad1c0e1f90d3affdefe7585460ce2080528a9b0a10520e2e77e3d691d1d008",
     "3de19c425d1f16b601d2f111e832bce6dae6aa5829256ada9925d1d05d7a8362",
-    "0a0f758b29366bdb4904b6eb07dfcf36a770718b06007d9e0dadf3eab00a6db1",
-    "92293ff19b95f46cfabc90ea3c4de360ac36fb4449d04ce1f8d1c64a6261b065",
 ]
-LOCAL_FRAMES = [134753, 272507, 407383, 543819, 679295]
+LOCAL_FRAMES = [134753, 272507, 407383]
 
 
 def _logged(run_dir) -> tuple[list[str], list[int]]:
@@ -54,7 +53,7 @@ def test_local_pong_first_generations_unchanged(tmp_path):
         "budget=local",
         "seed=0",
         "backend=pool",
-        "budget.generations=5",
+        "budget.generations=3",
         "evaluate.at_end=false",
     )
     run_dir = train(config, tmp_path / "local")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -148,13 +149,20 @@ def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, s
 def test_second_sigint_stops_at_once_keeping_the_last_checkpoint(tmp_path, reference):
     d = tmp_path / "run"
     proc = start(d)
-    while rows(d) < 2 and proc.poll() is None:
+    # Generation 2 under way: its predecessor's checkpoint is written (a first Ctrl-C before
+    # it would stop cleanly there, with nothing left for the second to cut short).
+    while not (d / runlog.CHECKPOINT_DIR / "ckpt-000002.json").exists() and proc.poll() is None:
         time.sleep(0.05)
+    time.sleep(0.3)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
+    while proc.poll() is None:  # and more Ctrl-C while it exits: no traceback
+        time.sleep(0.1)
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "stopped at once" in err and "Traceback" not in err
+    assert proc.returncode == 130 and "stopped at once" in err and "Traceback" not in err, err
     assert runlog.read_json(d / runlog.STATUS_FILE)["state"] == "interrupted"
     out = run_cli(d, "budget.generations=6")
     assert out.returncode == 0, out.stderr
