@@ -60,7 +60,10 @@ def test_vbn_stats_do_not_depend_on_the_observation_but_on_theta(policy, frames)
     stats = policy.vbn_stats(theta)
     one = policy.logits(theta, frames[128:129], stats)
     many = policy.logits(theta, frames[128:160], stats)
-    np.testing.assert_allclose(one[0], many[0], rtol=1e-5, atol=1e-6)  # batch-independent
+    # Batch-independent: normalising by the batch's own statistics would give one frame zero
+    # variance. What is left is float32 rounding, which differs with the batch size in some
+    # CPUs' convolution kernels (1.6e-5 relative seen on an AMD EPYC).
+    np.testing.assert_allclose(one[0], many[0], rtol=1e-4, atol=1e-5)
     again = policy.vbn_stats(theta)  # acting changed nothing
     for a, b in zip(stats.means + stats.variances, again.means + again.variances, strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
