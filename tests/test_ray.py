@@ -27,6 +27,10 @@ import pytest
 
 from .conftest import ROOT, make_config
 
+# Under `make test` (pytest-xdist) every test here runs in the same process, one at a time: one
+# Ray cluster at once.
+pytestmark = pytest.mark.xdist_group("ray")
+
 ISOLATED = os.geteuid() == 0 and shutil.which("unshare") and shutil.which("ip")
 needs_cluster = pytest.mark.skipif(
     not (ISOLATED and importlib.util.find_spec("ray")),
