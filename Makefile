@@ -64,8 +64,8 @@ torch-source:
 	elif $(TORCH_LOCAL); then echo local; \
 	else echo "$(or $(TORCH_INDEX),configured)"; fi
 
-# On every core (pytest-xdist: the suite mostly waits on the runs it starts); the Ray tests
-# share one process (tests/test_ray.py), so two clusters never run at once.
+# On every core (pytest-xdist); the Ray tests share one process (tests/test_ray.py), so two
+# clusters never run at once.
 test: install
 	$(PY) -m pytest -q -n auto --dist loadgroup
 
