@@ -25,8 +25,10 @@ def _last_logged_sha(run_dir: Path) -> str:
 
 
 def test_trained_policies_are_committed():
-    # The survey's first: Beam Rider, 65.7% of the paper ES's gain over random (README.md).
-    assert RESULTS / "survey" / "BeamRider" / "seed=0" in POLICIES
+    # README.md names them: Berzerk and Bowling beat the paper's ES, Beam Rider reaches 65.7%
+    # of its gain over random play.
+    for game in ("BeamRider", "Berzerk", "Bowling"):
+        assert RESULTS / "survey" / game / "seed=0" in POLICIES
 
 
 @pytest.mark.parametrize("run_dir", POLICIES, ids=lambda d: str(d.relative_to(RESULTS)))
