@@ -6,8 +6,9 @@ pickled by hand so their bytes can be counted: per generation a training worker 
 kilobytes, never a parameter vector. Workers are forked from CPython's "forkserver", a server
 process that imported the heavy libraries once (PRELOAD) and did nothing else: a worker inherits
 no torch, emulator or driver state, as a spawned one would, but starts without re-importing
-torch (about 4 s of a core each, for every worker and every replacement). One BLAS/OpenMP
-thread each.
+torch (about 4 s of a core each, for every worker and every replacement). The server starts
+with the first pool of a process and keeps that moment's environment variables for every
+worker after it. One BLAS/OpenMP thread each.
 
 The wire protocol, driver -> worker:
     ("run", task)              answered ("ok", worker.run(task))
