@@ -26,11 +26,10 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from hydra import compose, initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-from hydra.core.override_parser.types import OverrideType
+from hydra.core.override_parser.types import Override, OverrideType
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
@@ -101,7 +100,7 @@ def jobs(overrides: list[str], root: Path | None = None) -> list[Job]:
         fixed = [o for o in overrides if o not in varying]
         parsed = parser.parse_overrides([f"{k}={v}" for k, v in params.items()] + varying)
         batches = BasicSweeper.split_arguments(parsed, max_batch_size=None)
-        shared: dict[tuple[str, ...], Any] = {}  # group choices -> their composed tree
+        shared: dict[tuple[str, ...], DictConfig | None] = {}  # group choices -> their tree
         out = []
         for job in (j for batch in batches for j in batch):
             cfg = _job_config(fixed, list(job), shared)
@@ -126,7 +125,9 @@ def _read(cfg: DictConfig) -> tuple[str, ...]:
     return tuple(str(OmegaConf.select(cfg, path, default=None)) for path in _READ)
 
 
-def _job_config(fixed: list[str], job: list[str], shared: dict[tuple[str, ...], Any]) -> Any:
+def _job_config(
+    fixed: list[str], job: list[str], shared: dict[tuple[str, ...], DictConfig | None]
+) -> DictConfig:
     """The job's config, as jobs() reads it. Hydra's compose takes 0.1-0.3 s (150 jobs: 41 s),
     and a plain value override (`seed=1`) does to the composed tree what OmegaConf.update does:
     so jobs that differ only in values share one compose per set of config-group choices. The
@@ -152,10 +153,11 @@ def _job_config(fixed: list[str], job: list[str], shared: dict[tuple[str, ...], 
         cfg = full()
         shared[key] = base if _read(_updated(base, values)) == _read(cfg) else None
         return cfg
-    return full() if shared[key] is None else _updated(shared[key], values)
+    tree = shared[key]
+    return full() if tree is None else _updated(tree, values)
 
 
-def _updated(base: Any, values: list[tuple[str, Any]]) -> Any:
+def _updated(base: DictConfig, values: list[tuple[str, Override]]) -> DictConfig:
     cfg = copy.deepcopy(base)
     for _, o in values:
         OmegaConf.update(cfg, o.key_or_group, o.value(), merge=False)

@@ -24,13 +24,14 @@ import time
 from pathlib import Path
 
 from analysis.runs import load_runs
-from analysis.tables import above_random, table2
+from analysis.tables import above_random, ours_column, table2
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "runs/results/survey"
 LOGS = ("progress.csv", "run.json", "status.json", "train.log", "eval.json")
 LOG_DIRS = (".hydra", "evaluations")  # the config in force (and each resume's); earlier evals
 POLICY = ("theta_final.npy", "vbn_reference.npz")
+BUDGET = "survey"  # conf/budget/survey.yaml budget.name: the column of ours the game is in
 MAX_POLICIES = 6
 MIN_SHARE = 0.5
 
@@ -54,8 +55,7 @@ def keeps_policy(run_dir: Path) -> tuple[bool, str]:
     table = table2(runs)
     row = above_random(runs, table).iloc[0]
     game_row = table.set_index("game").loc[row["game"]]
-    column = [c for c in table.columns if c.startswith("ours") and c.endswith("_share_of_paper_es")]
-    share = float(game_row[column[0]]) if column else float("nan")
+    share = float(game_row[f"{ours_column(BUDGET)}_share_of_paper_es"])
     kept = len(list(RESULTS.glob(f"*/seed=*/{POLICY[0]}")))
     keep = bool(
         row["above_random"]
