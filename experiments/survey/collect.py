@@ -56,7 +56,10 @@ def keeps_policy(run_dir: Path) -> tuple[bool, str]:
     row = above_random(runs, table).iloc[0]
     game_row = table.set_index("game").loc[row["game"]]
     share = float(game_row[f"{ours_column(BUDGET)}_share_of_paper_es"])
-    kept = len(list(RESULTS.glob(f"*/seed=*/{POLICY[0]}")))
+    others = [
+        p for p in RESULTS.glob(f"*/seed=*/{POLICY[0]}") if p.parent.resolve() != run_dir.resolve()
+    ]
+    kept = len(others)  # this game's own policy, once copied, does not count against it
     keep = bool(
         row["above_random"]
         and (row["beats_paper_es"] or share >= MIN_SHARE)
