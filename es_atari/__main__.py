@@ -63,6 +63,10 @@ def main(cfg: DictConfig) -> None:
     from es_atari.evaluate import EvaluationError
     from es_atari.rundir import Interrupted, RunDir, TrainingStopped
 
+    stopping = _stopping_marker()
+    if stopping is not None and stopping.exists():
+        print(f"not started: the sweep is stopping ({stopping} exists)", file=sys.stderr)
+        return
     try:
         to_config(cfg)  # an interpolation that fails is a ConfigError before anything is written
         files = {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True), **_hydra_files()}
@@ -73,7 +77,10 @@ def main(cfg: DictConfig) -> None:
     except Interrupted as e:
         _stopped()
         print(str(e), file=sys.stderr)
-        sys.exit(128 + e.signum)
+        if stopping is None:
+            sys.exit(128 + e.signum)
+        # a job of a parallel sweep returns: joblib would answer an exit by killing the jobs
+        # that are still finishing their generation (_ParallelStop)
     except KeyboardInterrupt:
         _stopped()
         print(
@@ -96,6 +103,72 @@ def _stopped() -> None:
     seconds while the workers and the libraries shut down) has nothing left to stop, and would
     only print a traceback."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+STOPPING_FILE = ".stopping"  # in a parallel sweep's directory: the sweep was asked to stop
+
+
+def _stopping_marker() -> Path | None:
+    """In a job of a sweep whose jobs run side by side (hydra-joblib-launcher), the file whose
+    presence means the sweep is stopping (_ParallelStop); None in any other run."""
+    hc = HydraConfig.get()
+    if hc.mode != RunMode.MULTIRUN or "joblib" not in str(hc.launcher.get("_target_", "")):
+        return None
+    return Path(hc.sweep.dir) / STOPPING_FILE
+
+
+class _ParallelStop:
+    """Ctrl-C in a sweep whose jobs run side by side in other processes (joblib). The jobs get
+    the signal too (one process group) and stop at the end of their generation with a
+    checkpoint. This process must neither cut them short (on KeyboardInterrupt joblib kills its
+    workers) nor start the jobs still queued: it records the stop in the sweep directory, where a
+    job looks before it starts, and ends once the running jobs have. A second Ctrl-C stops at
+    once. A signal sent to this process alone stops no running job: send it to the group."""
+
+    def __init__(self, sweep_dir: Path) -> None:
+        self.marker = sweep_dir / STOPPING_FILE
+        self.marker.unlink(missing_ok=True)  # from a stopped run of this sweep
+        self.signum: int | None = None
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._handle)
+
+    @classmethod
+    def install(cls, argv: list[str]) -> _ParallelStop | None:
+        """Installed for a parallel sweep (a launcher named on the command line that is
+        joblib's), else None."""
+        if not any("launcher" in a for a in argv) or any(
+            a.startswith("-") and a not in ("-m", "--multirun") for a in argv
+        ):
+            return None
+        from hydra import compose, initialize_config_dir
+
+        plain = [a for a in argv if not a.startswith("-")]
+        plain = [a for a in plain if not override_parser().parse_override(a).is_sweep_override()]
+        conf = str(Path(__file__).resolve().parents[1] / "conf")
+        with initialize_config_dir(version_base="1.3", config_dir=conf):
+            cfg = compose(config_name="config", overrides=plain, return_hydra_config=True)
+        multirun = cfg.hydra.mode == RunMode.MULTIRUN or bool({"-m", "--multirun"} & set(argv))
+        if not multirun or "joblib" not in str(cfg.hydra.launcher.get("_target_", "")):
+            return None
+        return cls(Path(cfg.hydra.sweep.dir))
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signum = signum
+        self.marker.parent.mkdir(parents=True, exist_ok=True)
+        self.marker.touch()
+        print(
+            f"{signal.Signals(signum).name}: the running jobs stop after their generation, with "
+            "a checkpoint, and no other job starts (Ctrl-C again: stop now)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def finish(self, code: int) -> int:
+        """The sweep's exit status: 128 + the signal if it was stopped, else `code`."""
+        self.marker.unlink(missing_ok=True)
+        return code if self.signum is None else 128 + self.signum
 
 
 def _job_failed(code: int) -> None:
@@ -193,5 +266,7 @@ def _precheck(argv: list[str]) -> None:
 if __name__ == "__main__":
     _preflight(sys.argv[1:])
     _precheck(sys.argv[1:])
+    parallel_stop = _ParallelStop.install(sys.argv[1:])
     main()
-    sys.exit(_sweep_outcome(sys.argv[1:]))
+    outcome = _sweep_outcome(sys.argv[1:])
+    sys.exit(outcome if parallel_stop is None else parallel_stop.finish(outcome))

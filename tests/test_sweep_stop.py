@@ -1,0 +1,74 @@
+"""Ctrl-C in a sweep stops it with every running job checkpointed, and starts no other job: with
+the basic launcher (one job at a time, in the sweep's process) and with joblib's (two jobs side by
+side in other processes, which get the terminal's Ctrl-C as one process group does)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from es_atari import checkpoint, runlog
+from es_atari.__main__ import STOPPING_FILE
+
+from .conftest import ROOT
+
+# MuJoCo smoke jobs made long: generations of about a second, a checkpoint after each.
+SWEEP = (
+    "+sweep=mujoco_table1",
+    "budget=mujoco_smoke",
+    "budget.generations=100000",
+    "checkpoint.every=1",
+    "seed=0",
+    "game=Swimmer,Hopper,InvertedPendulum",
+)
+
+
+def _generations(run_dir: Path) -> int:
+    progress = run_dir / runlog.PROGRESS_FILE
+    return max(len(progress.read_text().splitlines()) - 1, 0) if progress.exists() else 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("launcher", "running"),
+    [((), ("Swimmer",)), (("+launcher=parallel",), ("Swimmer", "Hopper"))],
+    ids=["basic", "joblib"],
+)
+def test_ctrl_c_stops_the_sweep_with_its_running_jobs_checkpointed(tmp_path, launcher, running):
+    command = [sys.executable, "-m", "es_atari", *SWEEP, *launcher, f"hydra.sweep.dir={tmp_path}"]
+    proc = subprocess.Popen(
+        command,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,  # a process group of its own, as a terminal's
+    )
+    try:
+        deadline = time.monotonic() + 240
+        while min(_generations(tmp_path / game / "seed=0") for game in running) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline, "the jobs never got going"
+            time.sleep(0.5)
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+    assert proc.returncode == 128 + signal.SIGINT, out[-2000:]
+    assert "Traceback" not in out, out[-2000:]
+    for game in running:
+        run_dir = tmp_path / game / "seed=0"
+        status = runlog.read_json(run_dir / runlog.STATUS_FILE)
+        assert status["state"] == "interrupted", (game, status)
+        assert checkpoint.checkpoints(run_dir)[-1] == _generations(run_dir)  # all logged
+    for game in {"Swimmer", "Hopper", "InvertedPendulum"} - set(running):
+        assert not (tmp_path / game / "seed=0" / runlog.STATUS_FILE).exists(), game
+    assert not (tmp_path / STOPPING_FILE).exists()
