@@ -165,10 +165,19 @@ class _ParallelStop:
             flush=True,
         )
 
-    def finish(self, code: int) -> int:
-        """The sweep's exit status: 128 + the signal if it was stopped, else `code`."""
+    @property
+    def stopped(self) -> bool:
+        return self.signum is not None
+
+    def finish(self) -> int:
+        """After the running jobs have stopped: the exit status, 128 + the signal."""
+        assert self.signum is not None
         self.marker.unlink(missing_ok=True)
-        return code if self.signum is None else 128 + self.signum
+        print(
+            f"sweep stopped by {signal.Signals(self.signum).name}; the same command continues it",
+            file=sys.stderr,
+        )
+        return 128 + self.signum
 
 
 def _job_failed(code: int) -> None:
@@ -268,5 +277,6 @@ if __name__ == "__main__":
     _precheck(sys.argv[1:])
     parallel_stop = _ParallelStop.install(sys.argv[1:])
     main()
-    outcome = _sweep_outcome(sys.argv[1:])
-    sys.exit(outcome if parallel_stop is None else parallel_stop.finish(outcome))
+    if parallel_stop is not None and parallel_stop.stopped:
+        sys.exit(parallel_stop.finish())
+    sys.exit(_sweep_outcome(sys.argv[1:]))

@@ -72,3 +72,5 @@ def test_ctrl_c_stops_the_sweep_with_its_running_jobs_checkpointed(tmp_path, lau
     for game in {"Swimmer", "Hopper", "InvertedPendulum"} - set(running):
         assert not (tmp_path / game / "seed=0" / runlog.STATUS_FILE).exists(), game
     assert not (tmp_path / STOPPING_FILE).exists()
+    if launcher:
+        assert out.rstrip().endswith("sweep stopped by SIGINT; the same command continues it")
