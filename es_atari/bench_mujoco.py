@@ -8,7 +8,9 @@ beside the bare simulator's, measured in one run on this machine.
             workers for a few generations, timesteps per second as progress.csv counts them
             (every rollout, evaluation rollouts included), over the generations after the first
             (the first includes starting the workers);
-  ratio     training / bare at the same process count.
+  ratio     training / bare at the same process count;
+  side by side  N runs of 1 worker each at once (what `+launcher=parallel` does, and
+            experiments/table1/run.sh), their steps/s summed, beside the one run of N workers.
 
 A trained policy's longer episodes simulate at a different rate than these first generations'
 (contacts change), so this is the start of a run, not its average: docs/mujoco.md.
@@ -21,6 +23,7 @@ import json
 import multiprocessing
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -84,12 +87,49 @@ def measure_training(task: str, workers: int, generations: int, run_root: Path) 
     }
 
 
+def measure_side_by_side(task: str, runs: int, generations: int, run_root: Path) -> dict[str, Any]:
+    """`runs` trainings of 1 worker each at once, each in a process of its own."""
+    code = (
+        "import json, sys; from pathlib import Path; "
+        "from es_atari.bench_mujoco import measure_training; "
+        "print(json.dumps(measure_training(sys.argv[1], 1, int(sys.argv[2]), Path(sys.argv[3]))))"
+    )
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, task, str(generations), str(run_root / f"run{i}")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        for i in range(runs)
+    ]
+    results = []
+    for proc in procs:
+        out, _ = proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(
+                f"a side-by-side training run ended with exit status {proc.returncode}"
+            )
+        results.append(json.loads(out.strip().splitlines()[-1]))
+    return {
+        "runs": runs,
+        "steps_per_s": float(sum(r["steps_per_s"] for r in results)),
+        "steps_per_s_by_run": [r["steps_per_s"] for r in results],
+        "busy_frac": float(sum(r["busy_frac"] for r in results) / runs),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="Hopper", help="one of es_atari/mujoco.py TASKS")
     add_run_arguments(parser)
     parser.add_argument("--bare-seconds", type=float, default=10.0)
     parser.add_argument("--out", default=None, help="JSON (default: runs/bench/mujoco-<task>.json)")
+    parser.add_argument(
+        "--side-by-side",
+        action="store_true",
+        help="also train --workers runs of 1 worker each at once (+launcher=parallel)",
+    )
     args = parser.parse_args(argv)
 
     from es_atari.mujoco import TASKS
@@ -112,6 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     say(f"training on the pool with {workers} worker(s), {args.generations} generations ...")
     with tempfile.TemporaryDirectory(prefix="es-bench-mujoco-") as tmp:
         training = measure_training(args.task, workers, args.generations, Path(tmp))
+        side = None
+        if args.side_by_side:
+            say(f"{workers} runs of 1 worker each at once, {args.generations} generations ...")
+            side = measure_side_by_side(args.task, workers, args.generations, Path(tmp))
     say("bare env.step again ...")
     after = measure_bare(args.task, workers, args.bare_seconds)
     key = f"steps_per_s_{workers}"
@@ -127,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         "bare_after": after,
         "training": training,
         "training_over_bare": training["steps_per_s"] / bare_n,
+        **({"side_by_side": side} if side else {}),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
     out = Path(args.out or f"runs/bench/mujoco-{args.task}.json")
@@ -147,6 +192,18 @@ def main(argv: list[str] | None = None) -> int:
         ("  per generation", per_gen),
         ("training / bare, same process count", f"{result['training_over_bare']:.3f}"),
         ("worker busy fraction", f"{training['busy_frac']:.3f}"),
+    ]
+    if side:
+        runs = " + ".join(f"{x:,.0f}" for x in side["steps_per_s_by_run"])
+        lines += [
+            (f"{workers} runs of 1 worker side by side, summed", f"{side['steps_per_s']:,.0f}"),
+            ("  per run", runs),
+            (
+                "side by side / one run of all workers",
+                f"{side['steps_per_s'] / training['steps_per_s']:.3f}",
+            ),
+        ]
+    lines += [
         ("load average before / after", f"{load_before[0]:.2f} / {os.getloadavg()[0]:.2f}"),
     ]
     width = max(len(label) for label, _ in lines)
