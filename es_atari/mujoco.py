@@ -201,7 +201,7 @@ def run_episode(
     if cap < 1:
         raise ValueError(f"step_cap must be >= 1, got {step_cap}")
 
-    params = policy.unflatten(theta)
+    act = policy.forward(policy.unflatten(theta), norm)
     ob = env.reset(env_seed)
     seen: list[np.ndarray] = []
     ret = 0.0
@@ -210,7 +210,7 @@ def run_episode(
     while not done:
         if record:
             seen.append(ob)
-        a = policy.act(params, ob, norm).astype(np.float64)
+        a = act(ob).astype(np.float64)
         if action_noise > 0:
             a += action_noise * rng.standard_normal(a.shape)
         ob, reward, done = env.step(a)
@@ -288,13 +288,13 @@ def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRat
     with make_env(t.name) as menv:
         pol = make_policy(menv, t.name)
         theta = pol.init(seed)
-        params = pol.unflatten(theta)
         norm = ObStat.initial(menv.ob_dim).normalization()
+        act = pol.forward(pol.unflatten(theta), norm)
         ob = menv.reset(seed)
         n, busy, start = 0, 0.0, clock()
         while clock() - start < seconds:
             t0 = clock()
-            a = pol.act(params, ob, norm).astype(np.float64)
+            a = act(ob).astype(np.float64)
             a += 0.01 * rng.standard_normal(a.shape)
             ob, _, done = menv.step(a)
             busy += clock() - t0

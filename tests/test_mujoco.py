@@ -170,20 +170,44 @@ def _sequential_forward(mlp: MLP, theta: np.ndarray, ob: np.ndarray, norm: ObNor
     return x
 
 
-def test_forward_is_bit_exact_against_an_explicit_loop():
-    mlp = MLP.for_env(17, -np.ones(6), np.ones(6))
-    rng = np.random.default_rng(7)
+def _inputs(mlp: MLP, seed: int) -> tuple[np.ndarray, ObNorm, np.ndarray]:
+    """A theta far from its init, a normalisation, and observations (some clipped, one NaN)."""
+    rng = np.random.default_rng(seed)
     theta = mlp.init(1) + rng.normal(0, 0.5, mlp.num_params).astype(np.float32)
+    dim = mlp.spec.ob_dim
     norm = ObNorm(
-        rng.normal(size=17).astype(np.float32), rng.uniform(0.5, 2, 17).astype(np.float32)
+        rng.normal(size=dim).astype(np.float32), rng.uniform(0.5, 2, dim).astype(np.float32)
     )
+    obs = rng.normal(0, 4, size=(200, dim))
+    obs[0, 3] = np.nan
+    return theta, norm, obs
+
+
+# (17, 6): HalfCheetah's sizes; (11, 1): one output unit, where numpy.einsum (the forward before
+# 2026-12-17) sums in SIMD partial sums instead of index order.
+@pytest.mark.parametrize(("ob_dim", "ac_dim"), [(17, 6), (11, 1)])
+def test_forward_is_bit_exact_against_an_explicit_loop(ob_dim, ac_dim):
+    mlp = MLP.for_env(ob_dim, -np.ones(ac_dim), np.ones(ac_dim))
+    theta, norm, obs = _inputs(mlp, 7)
     params = mlp.unflatten(theta)
-    obs = rng.normal(0, 4, size=(5, 17))
     for ob in obs:
         got = mlp.act(params, ob, norm)
         assert got.tobytes() == _sequential_forward(mlp, theta, ob, norm).tobytes()
     batch = mlp.act(params, obs, norm)
     assert batch.tobytes() == np.stack([mlp.act(params, ob, norm) for ob in obs]).tobytes()
+
+
+def test_binned_actions_are_the_first_argmax_bin_of_the_explicit_logits():
+    mlp = MLP.for_env(11, -np.ones(3), np.ones(3), "uniform:10")
+    theta, norm, obs = _inputs(mlp, 3)
+    forward, bins = mlp.forward(mlp.unflatten(theta), norm), mlp.bins
+    assert bins is not None
+    for ob in obs:
+        logits = _sequential_forward(mlp, theta, ob, norm).reshape(3, 10)
+        expected = bins[np.arange(3), logits.argmax(axis=1)]  # first max, or first NaN
+        assert forward(ob).tobytes() == expected.tobytes()
+    with pytest.raises(ValueError, match="float32"):
+        mlp.forward(mlp.unflatten(theta), ObNorm(np.zeros(11), np.ones(11)))
 
 
 def test_observations_are_clipped_at_five_standard_deviations():
