@@ -25,9 +25,9 @@ def _last_logged_sha(run_dir: Path) -> str:
 
 
 def test_trained_policies_are_committed():
-    # README.md names them: Berzerk and Bowling beat the paper's ES, Beam Rider reaches 65.7%
-    # of its gain over random play.
-    for game in ("BeamRider", "Berzerk", "Bowling"):
+    # README.md names them: Berzerk and Bowling beat the paper's ES, Beam Rider and Double Dunk
+    # reach 65.7% and 89.4% of its gain over random play.
+    for game in ("BeamRider", "Berzerk", "Bowling", "DoubleDunk"):
         assert RESULTS / "survey" / game / "seed=0" in POLICIES
 
 
@@ -38,7 +38,10 @@ def test_a_committed_theta_is_the_one_its_run_logged_and_evaluated(run_dir: Path
     digest = sha256_of(theta)
     assert digest == _last_logged_sha(run_dir)
     assert digest == json.loads((run_dir / runlog.EVAL_FILE).read_text())["theta_sha256"]
-    assert (run_dir / runlog.REFERENCE_BATCH_FILE).exists(), "VBN needs its reference batch"
+    # what theta is applied with: MuJoCo's observation statistics, or Atari's VBN reference batch
+    assert (run_dir / runlog.OBSTAT_FILE).exists() or (
+        run_dir / runlog.REFERENCE_BATCH_FILE
+    ).exists()
     # Nothing else heavy rides along: checkpoints are never committed.
     assert not (run_dir / runlog.CHECKPOINT_DIR).exists()
 
