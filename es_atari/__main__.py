@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import shlex
 import shutil
 import signal
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import hydra
@@ -18,27 +19,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from es_atari.config import (
     ConfigError,
-    override_parser,
+    compose,
     register_configs,
     to_config,
     unreadable_override,
 )
 from es_atari.runlog import RunDirError, is_run_dir
 
-
-def _slug(name: object) -> str:
-    """A directory-safe game name: the ALE id's stem for known games ("Q*Bert" -> "Qbert")."""
-    from es_atari.games import UnknownGameError, resolve_game
-
-    try:
-        return resolve_game(str(name)).slug
-    except UnknownGameError:
-        return re.sub(r"[^A-Za-z0-9]+", "_", str(name)).strip("_") or "game"
-
-
 register_configs()
-if not OmegaConf.has_resolver("slug"):
-    OmegaConf.register_new_resolver("slug", _slug)
 
 
 def _hydra_files() -> dict[str, str]:
@@ -70,7 +58,8 @@ def main(cfg: DictConfig) -> None:
     try:
         to_config(cfg)  # an interpolation that fails is a ConfigError before anything is written
         files = {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True), **_hydra_files()}
-        train(cfg, run_dir, files)
+        with _stop_when_marked(stopping):
+            train(cfg, run_dir, files)
     except TrainingStopped as e:
         print(f"error: {e}", file=sys.stderr)
         _job_failed(1)
@@ -117,13 +106,39 @@ def _stopping_marker() -> Path | None:
     return Path(hc.sweep.dir) / STOPPING_FILE
 
 
+@contextlib.contextmanager
+def _stop_when_marked(marker: Path | None) -> Iterator[None]:
+    """In a job of a parallel sweep, the sweep's stop marker appearing acts as a SIGTERM to this
+    job: a signal sent to the sweep's process alone (`kill PID`, a scheduler's) then stops the
+    running jobs too, each after its generation with a checkpoint. After the group's own Ctrl-C
+    the SIGTERM adds nothing (rundir.stop_signals)."""
+    if marker is None:
+        yield
+        return
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.wait(1.0):
+            if marker.exists():
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+
+    watcher = threading.Thread(target=watch, name="sweep-stop-marker", daemon=True)
+    watcher.start()
+    try:
+        yield
+    finally:
+        done.set()
+        watcher.join()
+
+
 class _ParallelStop:
     """Ctrl-C in a sweep whose jobs run side by side in other processes (joblib). The jobs get
     the signal too (one process group) and stop at the end of their generation with a
     checkpoint. This process must neither cut them short (on KeyboardInterrupt joblib kills its
     workers) nor start the jobs still queued: it records the stop in the sweep directory, where a
-    job looks before it starts, and ends once the running jobs have. A second Ctrl-C stops at
-    once. A signal sent to this process alone stops no running job: send it to the group."""
+    job looks before it starts and a running job looks once a second (_stop_when_marked), and
+    ends once the running jobs have. A second Ctrl-C stops at once."""
 
     def __init__(self, sweep_dir: Path) -> None:
         self.marker = sweep_dir / STOPPING_FILE
@@ -140,13 +155,7 @@ class _ParallelStop:
             a.startswith("-") and a not in ("-m", "--multirun") for a in argv
         ):
             return None
-        from hydra import compose, initialize_config_dir
-
-        plain = [a for a in argv if not a.startswith("-")]
-        plain = [a for a in plain if not override_parser().parse_override(a).is_sweep_override()]
-        conf = str(Path(__file__).resolve().parents[1] / "conf")
-        with initialize_config_dir(version_base="1.3", config_dir=conf):
-            cfg = compose(config_name="config", overrides=plain, return_hydra_config=True)
+        cfg = compose([a for a in argv if not a.startswith("-")], with_hydra=True)
         multirun = cfg.hydra.mode == RunMode.MULTIRUN or bool({"-m", "--multirun"} & set(argv))
         if not multirun or "joblib" not in str(cfg.hydra.launcher.get("_target_", "")):
             return None
@@ -243,7 +252,6 @@ def _precheck(argv: list[str]) -> None:
     type or an unknown option is refused in one line (Hydra's own message spans several)."""
     if any(arg.startswith("-") for arg in argv):
         return  # --help, --cfg, --multirun, ...: Hydra's own business
-    from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
@@ -252,11 +260,7 @@ def _precheck(argv: list[str]) -> None:
         print(f"error: {unreadable}", file=sys.stderr)
         sys.exit(2)
     try:
-        plain = [a for a in argv if not a.lstrip("+~").startswith("hydra")]
-        plain = [a for a in plain if not override_parser().parse_override(a).is_sweep_override()]
-        conf = str(Path(__file__).resolve().parents[1] / "conf")
-        with initialize_config_dir(version_base="1.3", config_dir=conf):
-            compose(config_name="config", overrides=plain)
+        compose([a for a in argv if not a.lstrip("+~").startswith("hydra")])
     except (HydraException, OmegaConfBaseException) as e:
         parts: list[str] = []
         for err in (e, e.__cause__):

@@ -40,26 +40,12 @@ import numpy as np
 import pandas as pd
 
 from es_atari import runlog
-from es_atari.config import Config, hydra_value
+from es_atari.config import Config, compose, hydra_value, to_config
 from es_atari.procmem import TreeSampler
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 # The paper's throughput (Salimans et al. 2017, §4.2): 1 billion frames of one Atari game in
 # about one hour on 720 CPUs.
 PAPER_FRAMES_PER_CPU_S = 1e9 / (720 * 3600)
-
-
-def compose(*overrides: str) -> tuple[Any, Config]:
-    """The benchmark's config, composed by Hydra like a run's: (DictConfig, typed Config)."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from omegaconf import OmegaConf
-
-    import es_atari.__main__  # noqa: F401  (registers the config schema and resolvers)
-
-    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
-        cfg = hydra_compose(config_name="config", overrides=list(overrides))
-    return cfg, OmegaConf.to_object(cfg)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -161,8 +147,8 @@ def measure_training(
 ) -> dict[str, Any]:
     from es_atari.train import train
 
-    cfg, _ = compose(
-        *base, "backend=pool", f"backend.workers={workers}", f"budget.generations={generations}"
+    cfg = compose(
+        [*base, "backend=pool", f"backend.workers={workers}", f"budget.generations={generations}"]
     )
     sampler = TreeSampler(noise_file)
     sampler.start()
@@ -259,10 +245,10 @@ def main(argv: list[str] | None = None) -> int:
 
     base = ("budget=local", "seed=0", f"game={hydra_value(args.game)}", *args.overrides)
     try:
-        _, config = compose(*base)
+        config = to_config(compose(base))
         game = validate(config)
         # the `paper` budget as configured: the user's overrides are for the training runs
-        _, paper = compose("budget=paper", "seed=0", f"game={hydra_value(args.game)}")
+        paper = to_config(compose(["budget=paper", "seed=0", f"game={hydra_value(args.game)}"]))
     except (ConfigError, HydraException, OmegaConfBaseException) as e:
         print(f"error: {str(e).splitlines()[0]}", file=sys.stderr)
         return 2

@@ -55,20 +55,22 @@ def measure_bare(task: str, processes: int, seconds: float) -> dict[str, float]:
 
 
 def measure_training(task: str, workers: int, generations: int, run_root: Path) -> dict[str, Any]:
-    from es_atari.bench import compose
+    from es_atari.config import compose
     from es_atari.train import train
 
-    cfg, _ = compose(
-        "env=mujoco",
-        "policy=mlp",
-        "es=mujoco",
-        "budget=table1",
-        f"game={task}",
-        "seed=0",
-        "backend=pool",
-        f"backend.workers={workers}",
-        f"budget.generations={generations}",
-        "evaluate.at_end=false",
+    cfg = compose(
+        [
+            "env=mujoco",
+            "policy=mlp",
+            "es=mujoco",
+            "budget=table1",
+            f"game={task}",
+            "seed=0",
+            "backend=pool",
+            f"backend.workers={workers}",
+            f"budget.generations={generations}",
+            "evaluate.at_end=false",
+        ]
     )
     run_dir = train(cfg, run_root / f"{task}-workers{workers}")
     df = pd.read_csv(run_dir / runlog.PROGRESS_FILE)

@@ -15,6 +15,7 @@ import functools
 import os
 import re
 import shlex
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -208,7 +209,11 @@ def group_schemas() -> dict[str, dict[str, tuple[str, type]]]:
     return {"atari": {**atari, "es": ("openai", ESConfig)}, MUJOCO: MUJOCO_SCHEMAS}
 
 
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
 def register_configs() -> None:
+    """The schema and the resolvers the yaml files in conf/ use; idempotent."""
     store = ConfigStore.instance()
     store.store(name="base_config", node=Config)
     # Each group option's yaml starts from its schema: `- /schema/<group>/<option>@_here_`.
@@ -217,6 +222,33 @@ def register_configs() -> None:
             store.store(group=f"schema/{group}", name=option, node=node)
     if not OmegaConf.has_resolver("per_game"):
         OmegaConf.register_new_resolver("per_game", per_game)
+    if not OmegaConf.has_resolver("slug"):
+        OmegaConf.register_new_resolver("slug", slug)
+
+
+def compose(overrides: Sequence[str] = (), *, with_hydra: bool = False) -> DictConfig:
+    """The config `python -m es_atari <overrides>` runs with, composed as Hydra composes it but
+    outside the app: for tools, benchmarks, tests and the checks made before Hydra starts. A
+    sweep override (`seed=0,1`) is left out, so a sweep gives what its jobs share; `with_hydra`
+    keeps the `hydra` node (mode, launcher, sweep directory)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    register_configs()
+    plain = [o for o in overrides if not override_parser().parse_override(o).is_sweep_override()]
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
+        return hydra_compose(config_name="config", overrides=plain, return_hydra_config=with_hydra)
+
+
+def slug(name: object) -> str:
+    """The resolver `${slug:${game}}`, a directory-safe game name: the ALE id's stem for known
+    games ("Q*Bert" -> "Qbert"), MuJoCo tasks as named."""
+    from es_atari.games import UnknownGameError, resolve_game
+
+    try:
+        return resolve_game(str(name)).slug
+    except UnknownGameError:
+        return re.sub(r"[^A-Za-z0-9]+", "_", str(name)).strip("_") or "game"
 
 
 def per_game(table: Any, game: str) -> int:

@@ -307,9 +307,11 @@ class stop_signals:
         self.previous: dict[int, Any] = {}
 
         def handler(signum: int, _frame: Any) -> None:
-            if self.stop and signum == signal.SIGINT:
-                raise KeyboardInterrupt
-            self.stop.setdefault("signum", signum)
+            if self.stop:
+                if signum == signal.SIGINT:
+                    raise KeyboardInterrupt
+                return  # already stopping at the end of this generation
+            self.stop["signum"] = signum
             log.warning(
                 "%s: stopping after this generation with a checkpoint (Ctrl-C again: stop now)",
                 _name(signum),

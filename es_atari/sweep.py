@@ -33,11 +33,11 @@ from hydra.core.override_parser.types import Override, OverrideType
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from es_atari import runlog
+from es_atari import config, runlog
 from es_atari.config import override_parser, unreadable_override
 from es_atari.progress import Budget, duration, remaining
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+CONF = config.CONF_DIR
 STALE_AFTER_S = 3600.0
 
 
@@ -72,19 +72,13 @@ def overrides_of(sweep_dir: Path) -> list[str]:
 
 def is_multirun(overrides: list[str]) -> bool:
     """Whether `python -m es_atari <overrides>` runs a sweep (a sweep file sets hydra.mode)."""
-    import es_atari.__main__  # noqa: F401  (the config schema and the slug resolver)
-
-    plain = [o for o in overrides if not override_parser().parse_override(o).is_sweep_override()]
-    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
-        cfg = compose(config_name="config", overrides=plain, return_hydra_config=True)
-    return cfg.hydra.mode == RunMode.MULTIRUN
+    return config.compose(overrides, with_hydra=True).hydra.mode == RunMode.MULTIRUN
 
 
 def jobs(overrides: list[str], root: Path | None = None) -> list[Job]:
     """The jobs of the multirun that `python -m es_atari <overrides>` would launch (their
     directories under `root` instead of the sweep's hydra.sweep.dir, if given)."""
-    import es_atari.__main__  # noqa: F401  (the config schema and the slug resolver)
-
+    config.register_configs()
     parser = override_parser()
     with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
         fixed = [o for o in overrides if not parser.parse_override(o).is_sweep_override()]

@@ -6,11 +6,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
+from es_atari.config import compose
+
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -22,10 +22,7 @@ def noise_cache(tmp_path_factory) -> Path:
 
 
 def make_config(*overrides: str) -> DictConfig:
-    import es_atari.__main__  # noqa: F401  (registers the schema and the slug resolver)
-
-    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
-        return compose(config_name="config", overrides=list(overrides))
+    return compose(overrides)
 
 
 def python_m(*args: str, timeout: float = 300, cwd: Path = ROOT) -> subprocess.CompletedProcess:

@@ -1,6 +1,7 @@
 """Ctrl-C in a sweep stops it with every running job checkpointed, and starts no other job: with
 the basic launcher (one job at a time, in the sweep's process) and with joblib's (two jobs side by
-side in other processes, which get the terminal's Ctrl-C as one process group does)."""
+side in other processes, which get the terminal's Ctrl-C as one process group does, or learn of a
+SIGTERM sent to the sweep's process alone from the sweep directory)."""
 
 from __future__ import annotations
 
@@ -37,11 +38,19 @@ def _generations(run_dir: Path) -> int:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("launcher", "running"),
-    [((), ("Swimmer",)), (("+launcher=parallel",), ("Swimmer", "Hopper"))],
-    ids=["basic", "joblib"],
+    ("launcher", "running", "signum", "to_group"),
+    [
+        ((), ("Swimmer",), signal.SIGINT, True),
+        (("+launcher=parallel",), ("Swimmer", "Hopper"), signal.SIGINT, True),
+        # a scheduler's SIGTERM to the sweep's process alone: its jobs, in other processes,
+        # learn of it from the sweep directory's marker
+        (("+launcher=parallel",), ("Swimmer", "Hopper"), signal.SIGTERM, False),
+    ],
+    ids=["basic", "joblib", "joblib-sigterm-to-sweep-only"],
 )
-def test_ctrl_c_stops_the_sweep_with_its_running_jobs_checkpointed(tmp_path, launcher, running):
+def test_ctrl_c_stops_the_sweep_with_its_running_jobs_checkpointed(
+    tmp_path, launcher, running, signum, to_group
+):
     command = [sys.executable, "-m", "es_atari", *SWEEP, *launcher, f"hydra.sweep.dir={tmp_path}"]
     proc = subprocess.Popen(
         command,
@@ -56,13 +65,13 @@ def test_ctrl_c_stops_the_sweep_with_its_running_jobs_checkpointed(tmp_path, lau
         while min(_generations(tmp_path / game / "seed=0") for game in running) < 2:
             assert proc.poll() is None and time.monotonic() < deadline, "the jobs never got going"
             time.sleep(0.5)
-        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C
+        (os.killpg if to_group else os.kill)(proc.pid, signum)  # Ctrl-C: the whole group
         out, _ = proc.communicate(timeout=120)
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
 
-    assert proc.returncode == 128 + signal.SIGINT, out[-2000:]
+    assert proc.returncode == 128 + signum, out[-2000:]
     assert "Traceback" not in out, out[-2000:]
     for game in running:
         run_dir = tmp_path / game / "seed=0"
@@ -73,4 +82,5 @@ def test_ctrl_c_stops_the_sweep_with_its_running_jobs_checkpointed(tmp_path, lau
         assert not (tmp_path / game / "seed=0" / runlog.STATUS_FILE).exists(), game
     assert not (tmp_path / STOPPING_FILE).exists()
     if launcher:
-        assert out.rstrip().endswith("sweep stopped by SIGINT; the same command continues it")
+        name = signal.Signals(signum).name
+        assert out.rstrip().endswith(f"sweep stopped by {name}; the same command continues it")

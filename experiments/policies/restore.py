@@ -87,7 +87,7 @@ def training_overrides(committed: Path, work_dir: Path) -> list[str]:
     """The command-line overrides that train the committed run again, checked against its config."""
     from omegaconf import OmegaConf
 
-    from es_atari.bench import compose
+    from es_atari.config import compose
 
     saved = last_config(committed)
     overrides = [
@@ -101,7 +101,7 @@ def training_overrides(committed: Path, work_dir: Path) -> list[str]:
     if saved.get("env", {}).get("kind") == "mujoco":
         overrides[2:2] = ["env=mujoco", "policy=mlp", "es=mujoco"]
     try:
-        cfg, _ = compose(*overrides)
+        cfg = compose(overrides)
     except Exception as e:  # an unknown budget name, for one
         raise RestoreError(f"{committed}: its config does not compose ({overrides}): {e}") from e
     composed = OmegaConf.to_container(cfg, resolve=True)
