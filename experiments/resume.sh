@@ -14,6 +14,7 @@ cd "$(dirname "$0")/.."
 SWEEP_DIR=${SWEEP_DIR:?set SWEEP_DIR to the sweep directory (outside the checkout)}
 PY=${PY:-.venv/bin/python}
 rm -f "$SWEEP_DIR/PAUSE"
+rc=0
 while [ ! -e "$SWEEP_DIR/PAUSE" ]; do
   echo "$(date -u +%FT%TZ) sweep starts: $*"
   nice -n 19 "$PY" -m es_atari "$@" "hydra.sweep.dir=$SWEEP_DIR"
@@ -22,3 +23,4 @@ while [ ! -e "$SWEEP_DIR/PAUSE" ]; do
   if [ "$rc" -eq 0 ] || [ "$rc" -eq 1 ]; then break; fi
   sleep 30
 done
+exit "$rc"  # 0 done, 1 jobs failed, else the sweep's own status (130: stopped)

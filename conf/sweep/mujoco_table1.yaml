@@ -20,6 +20,9 @@ hydra:
     dir: runs/sweeps/mujoco_table1/${budget.name}
     subdir: ${slug:${game}}/seed=${seed}
   sweeper:
+    # Seed by seed, and within a seed the longest task first (conf/budget/table1.yaml: Walker2d
+    # and Hopper are 90% of the timesteps): each seed's table is complete before the next seed
+    # starts, and side by side (+launcher=parallel) the long jobs do not finish last.
     params:
-      game: HalfCheetah,Hopper,InvertedDoublePendulum,InvertedPendulum,Swimmer,Walker2d
       seed: 0,1,2
+      game: Walker2d,Hopper,InvertedDoublePendulum,HalfCheetah,Swimmer,InvertedPendulum
