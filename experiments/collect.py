@@ -89,36 +89,54 @@ def policy_kept(run_dir: Path, results: Path) -> tuple[tuple[str, ...], str]:
 
 
 def git(*args: str) -> None:
-    subprocess.run(["git", *args], cwd=ROOT, check=True)
+    subprocess.run(["git", *args], cwd=ROOT, check=True, capture_output=True, text=True)
+
+
+def committed(path: Path) -> bool:
+    """Whether `path` is in the checkout's HEAD commit."""
+    spec = f"HEAD:{path.resolve().relative_to(ROOT)}"
+    return (
+        subprocess.run(["git", "cat-file", "-e", spec], cwd=ROOT, capture_output=True).returncode
+        == 0
+    )
 
 
 def collect(run_dir: Path, results: Path, commit: bool) -> bool:
-    """Copy one finished run; False if it is already in the results directory."""
+    """Copy one finished run and commit it; False if that was done before. What a failed commit
+    left uncommitted (a locked index, a path git ignores) is done again at the next call."""
     dest = results / run_dir.parent.name / run_dir.name
-    if (dest / runlog.EVAL_FILE).exists():
+
+    def done(name: str) -> bool:
+        return committed(dest / name) if commit else (dest / name).exists()
+
+    stray = [n for n in dict.fromkeys(ATARI_POLICY + MUJOCO_POLICY) if (dest / n).exists()]
+    if done(runlog.EVAL_FILE) and all(done(n) for n in stray):
         return False
-    dest.mkdir(parents=True, exist_ok=True)
-    for name in LOGS:
-        if (run_dir / name).exists():  # train.log is the command line's (not train()'s)
-            shutil.copy2(run_dir / name, dest / name)
-    for name in LOG_DIRS:
-        if (run_dir / name).is_dir():
-            shutil.copytree(run_dir / name, dest / name, dirs_exist_ok=True)
-    evaluation = json.loads((run_dir / runlog.EVAL_FILE).read_text())
-    budget = load_runs([dest])[0].budget
-    title = (
-        f"{results.name}: {run_dir.parent.name} at budget={budget}, "
-        f"{run_dir.name.replace('=', ' ')}: {evaluation['mean']:.1f} +- {evaluation['std']:.1f} "
-        f"over {len(evaluation['scores'])} episodes"
-    )
-    print(title, flush=True)
-    if commit:
-        git("add", "--", str(dest))
-        git("commit", "-q", "-m", title, "--", str(dest))
+    if not done(runlog.EVAL_FILE):
+        dest.mkdir(parents=True, exist_ok=True)
+        for name in LOGS:
+            if (run_dir / name).exists():  # train.log is the command line's (not train()'s)
+                shutil.copy2(run_dir / name, dest / name)
+        for name in LOG_DIRS:
+            if (run_dir / name).is_dir():
+                shutil.copytree(run_dir / name, dest / name, dirs_exist_ok=True)
+        evaluation = json.loads((run_dir / runlog.EVAL_FILE).read_text())
+        budget = load_runs([dest])[0].budget
+        title = (
+            f"{results.name}: {run_dir.parent.name} at budget={budget}, "
+            f"{run_dir.name.replace('=', ' ')}: {evaluation['mean']:.1f} +- "
+            f"{evaluation['std']:.1f} over {len(evaluation['scores'])} episodes"
+        )
+        print(title, flush=True)
+        if commit:
+            git("add", "--", str(dest))
+            git("commit", "-q", "-m", title, "--", str(dest))
     files, words = policy_kept(dest, results)
     print(words, flush=True)
+    files = tuple(name for name in files if not done(name))
     for name in files:
-        shutil.copy2(run_dir / name, dest / name)
+        if not (dest / name).exists():
+            shutil.copy2(run_dir / name, dest / name)
     if commit and files:
         paths = [str(dest / name) for name in files]
         git("add", "--", *paths)
@@ -141,10 +159,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     results = args.results_dir.resolve()
     while True:
+        failed = False
         for run_dir in finished_runs(args.sweep_dir):
-            collect(run_dir, results, commit=not args.no_commit)
+            try:
+                collect(run_dir, results, commit=not args.no_commit)
+            except subprocess.CalledProcessError as e:
+                failed = True
+                why = (e.stderr or "").strip().splitlines()[:1] or [f"exit status {e.returncode}"]
+                again = " (tried again at the next poll)" if args.watch else ""
+                print(f"error: {run_dir}: git {e.cmd[1]} failed: {why[0]}{again}", file=sys.stderr)
         if not args.watch:
-            return 0
+            return 1 if failed else 0
         time.sleep(args.watch)
 
 

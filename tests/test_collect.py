@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -86,3 +87,51 @@ def test_a_mujoco_run_brings_its_policy_and_observation_statistics(tmp_path: Pat
 def test_a_missing_sweep_directory_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture):
     assert collect.main([str(tmp_path / "none"), str(tmp_path / "results")]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("results", "files"),
+    [("survey", collect.ATARI_POLICY), ("table1", collect.MUJOCO_POLICY)],
+)
+def test_git_ignores_no_policy_file_collect_commits_and_every_checkpoint(results, files):
+    def ignored(path: str) -> bool:
+        check = ["git", "check-ignore", "-q", "--no-index", path]
+        return subprocess.run(check, cwd=ROOT).returncode == 0
+
+    run_dir = f"runs/results/{results}/Hopper/seed=0"
+    for name in files:
+        assert not ignored(f"{run_dir}/{name}"), name
+    assert ignored(f"{run_dir}/checkpoints/ckpt-000010.npz")
+
+
+def test_what_a_failed_commit_left_out_is_committed_at_the_next_poll(tmp_path, monkeypatch):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    for var in ("AUTHOR", "COMMITTER"):
+        monkeypatch.setenv(f"GIT_{var}_NAME", "test")
+        monkeypatch.setenv(f"GIT_{var}_EMAIL", "test@example.com")
+    (repo / ".gitignore").write_text("*.npy\n")  # as runs/results/table1's theta once was
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", *args], cwd=repo, check=True, capture_output=True, text=True
+        ).stdout
+
+    git("init", "-q")
+    git("add", ".gitignore")
+    git("commit", "-q", "-m", "start")
+    monkeypatch.setattr(collect, "ROOT", repo)
+    sweep, results = tmp_path / "sweep", repo / "results"
+    _copy_game("BeamRider", sweep)
+    dest = results / "BeamRider" / "seed=0"
+
+    assert collect.main([str(sweep), str(results)]) == 1  # git refuses the ignored theta
+    assert collect.committed(dest / runlog.EVAL_FILE)
+    assert not collect.committed(dest / runlog.FINAL_THETA_FILE)
+    (repo / ".gitignore").write_text("")
+    git("commit", "-q", "-m", "policies allowed", "--", ".gitignore")
+    assert collect.main([str(sweep), str(results)]) == 0
+    assert all(collect.committed(dest / name) for name in collect.ATARI_POLICY)
+    commits = git("rev-list", "--count", "HEAD")
+    assert collect.main([str(sweep), str(results)]) == 0  # nothing left to do
+    assert git("rev-list", "--count", "HEAD") == commits
