@@ -1,0 +1,3 @@
+- seed=0
+- game=Hopper
+- +sweep=mujoco_table1
