@@ -13,6 +13,14 @@ set -u
 cd "$(dirname "$0")/.."
 SWEEP_DIR=${SWEEP_DIR:?set SWEEP_DIR to the sweep directory (outside the checkout)}
 PY=${PY:-.venv/bin/python}
+# One loop per sweep directory: a second would remove the PAUSE meant for the first, and the two
+# would train the sweep's jobs side by side. The lock goes with this process, however it ends.
+mkdir -p "$SWEEP_DIR"
+exec 9>>"$SWEEP_DIR/.resume.lock"
+if ! flock -n 9; then
+  echo "error: $SWEEP_DIR is already run by another experiments/resume.sh; stop that one first" >&2
+  exit 2
+fi
 rm -f "$SWEEP_DIR/PAUSE"
 rc=0
 while [ ! -e "$SWEEP_DIR/PAUSE" ]; do

@@ -1,0 +1,64 @@
+"""experiments/resume.sh, the loop the long sweeps run under: one loop per sweep directory, and a
+refused second loop leaves the first's stop request (PAUSE) alone."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+from .conftest import ROOT
+
+SCRIPT = ROOT / "experiments" / "resume.sh"
+
+
+def _fake_python(path: Path, body: str) -> Path:
+    """A stand-in for `python -m es_atari ...`, so that the loop runs no training."""
+    path.write_text(f"#!/bin/sh\n{body}\n")
+    path.chmod(0o755)
+    return path
+
+
+def test_a_second_loop_on_one_sweep_directory_is_refused(tmp_path: Path):
+    sweep = tmp_path / "sweep"
+    env = {**os.environ, "SWEEP_DIR": str(sweep)}
+    slow = _fake_python(tmp_path / "slow", "sleep 60")
+    first = subprocess.Popen(
+        ["bash", str(SCRIPT), "+sweep=quick"],
+        env={**env, "PY": str(slow)},
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        assert first.stdout is not None
+        assert "sweep starts" in first.stdout.readline()  # the first loop holds the directory
+        (sweep / "PAUSE").touch()  # ask it not to restart
+        second = subprocess.run(
+            ["bash", str(SCRIPT), "+sweep=quick"],
+            env={**env, "PY": str(slow)},
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        assert second.returncode == 2
+        assert second.stderr.count("\n") == 1 and "already run by another" in second.stderr
+        assert (sweep / "PAUSE").exists()  # left for the first loop
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(first.pid, signal.SIGKILL)
+        first.wait(timeout=30)
+
+    # The lock went with the killed loop: a new one runs, and stops when its sweep ends (rc 0).
+    done = _fake_python(tmp_path / "done", "exit 0")
+    third = subprocess.run(
+        ["bash", str(SCRIPT), "+sweep=quick"],
+        env={**env, "PY": str(done)},
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert third.returncode == 0, third.stderr
+    assert "sweep ended: rc 0" in third.stdout
