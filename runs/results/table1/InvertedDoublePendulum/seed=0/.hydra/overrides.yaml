@@ -1,0 +1,3 @@
+- seed=0
+- game=InvertedDoublePendulum
+- +sweep=mujoco_table1
