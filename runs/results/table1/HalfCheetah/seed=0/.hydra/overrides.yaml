@@ -1,0 +1,3 @@
+- seed=0
+- game=HalfCheetah
+- +sweep=mujoco_table1
