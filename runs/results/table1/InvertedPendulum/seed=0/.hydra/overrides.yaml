@@ -1,0 +1,3 @@
+- seed=0
+- game=InvertedPendulum
+- +sweep=mujoco_table1
