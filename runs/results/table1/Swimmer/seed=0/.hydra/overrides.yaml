@@ -1,0 +1,3 @@
+- seed=0
+- game=Swimmer
+- +sweep=mujoco_table1
