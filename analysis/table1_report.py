@@ -9,7 +9,8 @@ environment-version caveats of the tasks shown (docs/mujoco.md has the sources).
 
 The curve of a run is its `eval_return_mean` (the unperturbed theta without action noise, the
 reference's EvalEpRewMean) against `steps`, which for MuJoCo counts the timesteps of every
-rollout, evaluation rollouts included (the reference's TimestepsSoFar). Runs of a pipeline
+rollout, evaluation rollouts included (the reference's TimestepsSoFar), and ends with the final
+theta's evaluation (`curve`). Runs of a pipeline
 budget (mujoco_smoke) are listed and counted nowhere. Reads run directories only.
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from analysis import table1
@@ -43,12 +45,25 @@ def mujoco_runs(runs: list[Run]) -> list[Run]:
 
 
 def curve(run: Run) -> table1.Curve | None:
-    """(timesteps, eval_return_mean) of one run; None if it logged no evaluation yet."""
+    """(timesteps, eval_return_mean) of one run; None if it logged no evaluation yet. A logged
+    generation evaluates the theta it started from, so the theta its last update made appears
+    in the log only through the run's final evaluation (eval.json): that is the curve's last
+    point, placed after the run's timesteps and the evaluation's own, when it is of that theta."""
     p = run.progress
     if not len(p) or "eval_return_mean" not in p:
         return None
-    steps = p["steps"] if "steps" in p else p["frames"]
-    c = table1.Curve.of((steps.to_numpy(), p["eval_return_mean"].to_numpy()))
+    steps = (p["steps"] if "steps" in p else p["frames"]).to_numpy()
+    returns = p["eval_return_mean"].to_numpy()
+    final = run.evaluation
+    if (
+        final is not None
+        and "theta_sha256" in p
+        and final.get("theta_sha256") == p["theta_sha256"].iloc[-1]
+        and final.get("training_frames") == int(steps[-1])
+    ):
+        steps = np.append(steps, steps[-1] + int(final["frames"]))
+        returns = np.append(returns, float(final["mean"]))
+    c = table1.Curve.of((steps, returns))
     return c if c.timesteps.size else None
 
 
@@ -87,8 +102,9 @@ def write_section(runs: list[Run], out: Path) -> tuple[list[str], list[Path], di
         "Paper §4.1 and Table 3: the timesteps ES needs to reach 25/50/75/100% of TRPO's "
         "progress at 5M timesteps. Ours: per task, the mean over seeds of the learning curve "
         "(`eval_return_mean`, the unperturbed theta without action noise, "
-        "`es.eval_episodes` episodes per generation) against timesteps of every rollout, "
-        "evaluation rollouts included, as the reference counts them; the mean runs over the "
+        "`es.eval_episodes` episodes per generation, ending with the final theta's "
+        "evaluation, `eval.json`) against timesteps of every rollout, evaluation rollouts "
+        "included, as the reference counts them; the mean runs over the "
         "span every seed covers. A level counts as reached at the first logged generation at or "
         "above it (no interpolation). `Ours / TRPO` is the analogue of the paper's Table 1; "
         "`Ours / ES (paper)` sets ours beside the paper's ES.\n"

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
-from analysis import table1
+from analysis import table1, table1_report
+from analysis.runs import Run
 from analysis.table1 import Curve, compare, first_reach, levels, mean_curve
 
 
@@ -106,3 +109,43 @@ def test_plot_draws_curves_and_levels(tmp_path):
     visible = [ax for ax in fig.axes if ax.get_visible()]
     assert [ax.get_title() for ax in visible] == ["Hopper", "Swimmer"]
     assert len(visible[0].get_lines()) >= 1 + 4  # our curve + four level lines
+
+
+def _run(evals: list[float], final: dict | None) -> Run:
+    progress = pd.DataFrame(
+        {
+            "steps": [100_000, 200_000, 300_000],
+            "frames": [100_000, 200_000, 300_000],
+            "eval_return_mean": evals,
+            "theta_sha256": ["a", "b", "c"],  # after each generation's update
+        }
+    )
+    config = {"env": {"kind": "mujoco"}}
+    return Run(
+        Path("r"),
+        "InvertedPendulum",
+        0,
+        "table1",
+        "pool",
+        2,
+        "finished",
+        progress,
+        final,
+        {},
+        config,
+    )
+
+
+def test_the_curve_ends_with_the_final_thetas_evaluation():
+    # A logged generation evaluates the theta it started from: only eval.json has the last one.
+    final = {"theta_sha256": "c", "training_frames": 300_000, "frames": 10_000, "mean": 1000.0}
+    c = table1_report.curve(_run([20.0, 60.0, 230.0], final))
+    assert c is not None
+    assert c.timesteps.tolist() == [100_000, 200_000, 300_000, 310_000]
+    assert c.scores.tolist() == [20.0, 60.0, 230.0, 1000.0]
+    levels = table1.compare({"InvertedPendulum": c})
+    assert (levels["ours_timesteps"] == 310_000).all()  # every level, at the final point only
+    # An evaluation of another theta (a run extended after it) is not the curve's end.
+    for other in ({**final, "theta_sha256": "b"}, {**final, "training_frames": 200_000}, None):
+        c = table1_report.curve(_run([20.0, 60.0, 230.0], other))
+        assert c is not None and c.timesteps.tolist() == [100_000, 200_000, 300_000]
