@@ -47,11 +47,8 @@ def test_a_committed_theta_is_the_one_its_run_logged_and_evaluated(run_dir: Path
 
 
 def test_the_committed_policies_stay_small():
-    total = sum(
-        (d / name).stat().st_size
-        for d in POLICIES
-        for name in (runlog.FINAL_THETA_FILE, runlog.REFERENCE_BATCH_FILE)
-    )
+    names = (runlog.FINAL_THETA_FILE, runlog.REFERENCE_BATCH_FILE, runlog.OBSTAT_FILE)
+    total = sum((d / n).stat().st_size for d in POLICIES for n in names if (d / n).exists())
     assert total < 40e6, f"{total / 1e6:.1f} MB of committed policies"
 
 
