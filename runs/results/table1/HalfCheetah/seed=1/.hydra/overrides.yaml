@@ -1,0 +1,3 @@
+- seed=1
+- game=HalfCheetah
+- +sweep=mujoco_table1
