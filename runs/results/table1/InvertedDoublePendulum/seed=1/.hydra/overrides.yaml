@@ -1,0 +1,3 @@
+- seed=1
+- game=InvertedDoublePendulum
+- +sweep=mujoco_table1
