@@ -1,0 +1,3 @@
+- seed=1
+- game=InvertedPendulum
+- +sweep=mujoco_table1
