@@ -1,0 +1,3 @@
+- seed=1
+- game=Swimmer
+- +sweep=mujoco_table1
