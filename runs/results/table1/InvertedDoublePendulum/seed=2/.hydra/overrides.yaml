@@ -1,0 +1,3 @@
+- seed=2
+- game=InvertedDoublePendulum
+- +sweep=mujoco_table1
