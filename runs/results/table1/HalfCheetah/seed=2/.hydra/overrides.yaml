@@ -1,0 +1,3 @@
+- seed=2
+- game=HalfCheetah
+- +sweep=mujoco_table1
