@@ -1,0 +1,3 @@
+- seed=2
+- game=InvertedPendulum
+- +sweep=mujoco_table1
