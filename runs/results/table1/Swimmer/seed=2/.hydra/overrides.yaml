@@ -1,0 +1,3 @@
+- seed=2
+- game=Swimmer
+- +sweep=mujoco_table1
