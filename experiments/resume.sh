@@ -15,6 +15,7 @@ SWEEP_DIR=${SWEEP_DIR:?set SWEEP_DIR to the sweep directory (outside the checkou
 PY=${PY:-.venv/bin/python}
 # One loop per sweep directory: a second would remove the PAUSE meant for the first, and the two
 # would train the sweep's jobs side by side. The lock goes with this process, however it ends.
+command -v flock >/dev/null || { echo "error: flock (util-linux) is not installed" >&2; exit 2; }
 mkdir -p "$SWEEP_DIR"
 exec 9>>"$SWEEP_DIR/.resume.lock"
 if ! flock -n 9; then

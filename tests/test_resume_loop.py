@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import subprocess
 from pathlib import Path
+
+import pytest
 
 from .conftest import ROOT
 
@@ -21,6 +24,7 @@ def _fake_python(path: Path, body: str) -> Path:
     return path
 
 
+@pytest.mark.skipif(shutil.which("flock") is None, reason="util-linux's flock is not installed")
 def test_a_second_loop_on_one_sweep_directory_is_refused(tmp_path: Path):
     sweep = tmp_path / "sweep"
     env = {**os.environ, "SWEEP_DIR": str(sweep)}
