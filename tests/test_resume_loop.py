@@ -24,6 +24,13 @@ def _fake_python(path: Path, body: str) -> Path:
     return path
 
 
+def _loop(sweep: Path, python: Path) -> subprocess.CompletedProcess:
+    """One run of the loop to its end, over a stand-in python."""
+    env = {**os.environ, "SWEEP_DIR": str(sweep), "PY": str(python)}
+    command = ["bash", str(SCRIPT), "+sweep=quick"]
+    return subprocess.run(command, env=env, capture_output=True, text=True, timeout=30)
+
+
 @pytest.mark.skipif(shutil.which("flock") is None, reason="util-linux's flock is not installed")
 def test_a_second_loop_on_one_sweep_directory_is_refused(tmp_path: Path):
     sweep = tmp_path / "sweep"
@@ -40,13 +47,7 @@ def test_a_second_loop_on_one_sweep_directory_is_refused(tmp_path: Path):
         assert first.stdout is not None
         assert "sweep starts" in first.stdout.readline()  # the first loop holds the directory
         (sweep / "PAUSE").touch()  # ask it not to restart
-        second = subprocess.run(
-            ["bash", str(SCRIPT), "+sweep=quick"],
-            env={**env, "PY": str(slow)},
-            capture_output=True,
-            text=True,
-            timeout=30,
-        )
+        second = _loop(sweep, slow)
         assert second.returncode == 2
         assert second.stderr.count("\n") == 1 and "already run by another" in second.stderr
         assert (sweep / "PAUSE").exists()  # left for the first loop
@@ -56,13 +57,6 @@ def test_a_second_loop_on_one_sweep_directory_is_refused(tmp_path: Path):
         first.wait(timeout=30)
 
     # The lock went with the killed loop: a new one runs, and stops when its sweep ends (rc 0).
-    done = _fake_python(tmp_path / "done", "exit 0")
-    third = subprocess.run(
-        ["bash", str(SCRIPT), "+sweep=quick"],
-        env={**env, "PY": str(done)},
-        capture_output=True,
-        text=True,
-        timeout=30,
-    )
+    third = _loop(sweep, _fake_python(tmp_path / "done", "exit 0"))
     assert third.returncode == 0, third.stderr
     assert "sweep ended: rc 0" in third.stdout
