@@ -8,6 +8,7 @@ import os
 import shutil
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -55,6 +56,13 @@ def test_a_second_loop_on_one_sweep_directory_is_refused(tmp_path: Path):
         with contextlib.suppress(ProcessLookupError):
             os.killpg(first.pid, signal.SIGKILL)
         first.wait(timeout=30)
+    # SIGKILL reaches the stand-in python, which holds the lock too, a moment after the loop.
+    lock, deadline = sweep / ".resume.lock", time.monotonic() + 10
+    while (
+        subprocess.run(["flock", "-n", str(lock), "true"]).returncode
+        and time.monotonic() < deadline
+    ):
+        time.sleep(0.05)
 
     # The lock went with the killed loop: a new one runs, and stops when its sweep ends (rc 0).
     third = _loop(sweep, _fake_python(tmp_path / "done", "exit 0"))
