@@ -17,7 +17,7 @@ import pytest
 
 from es_atari import checkpoint, runlog, strategy
 from es_atari.backends import WorkerError, make_backend
-from es_atari.config import load_run_config
+from es_atari.config import kind, load_run_config
 from es_atari.rundir import TrainingStopped
 from es_atari.train import train
 
@@ -199,7 +199,9 @@ def test_every_committed_run_loads_as_a_typed_config_and_its_log_resumes(tmp_pat
     for config_path in COMMITTED:
         run_dir = config_path.parent.parent
         config = load_run_config(run_dir)
-        assert config.game and config.es.pair_starts in ("independent", "shared")
+        assert config.game
+        if kind(config) == "atari":  # a MuJoCo run (Table 1) has no pair starts
+            assert config.es.pair_starts in ("independent", "shared")
     old = next(p.parent.parent for p in COMMITTED if (p.parent.parent / "progress.csv").exists())
     copy = tmp_path / runlog.PROGRESS_FILE
     copy.write_bytes((old / runlog.PROGRESS_FILE).read_bytes())
