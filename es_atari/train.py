@@ -169,8 +169,8 @@ def run_generations(
         driver.wall_s = time.perf_counter() - clock
         driver.episode_cap = strategy.next_episode_cap(cap, done.lengths, cap_rule)
         row = progress_row(driver, done, info, cap, backend, time.perf_counter() - started)
+        board.write(row)  # before the log: a kill between the two leaves no logged row unseen
         progress.append(row)
-        board.write(row)
         _log_generation(row, config)
         run.set_status(generation=generation, frames=driver.frames)
         done_all = rundir.budget_met(driver.generation, driver.frames, config)

@@ -53,7 +53,10 @@ def test_event_files_hold_the_progress_rows_once_across_a_kill_and_resume(tmp_pa
     logged = rows(d)
     assert checkpoint.checkpoints(d)[-1] < logged < 5, "killed too late to test the resume"
     before = scalars(d / tensorboard.DIR)["counters/generation"]
-    assert [g for _, g in before] == list(range(logged))  # written as each row was
+    # written as each row was, just before it: a kill between the two leaves one row more here,
+    # which the resume purges
+    assert [g for _, g in before][:logged] == list(range(logged))
+    assert len(before) in (logged, logged + 1)
 
     out = subprocess.run(command(d, *TB), capture_output=True, text=True, cwd=ROOT, timeout=180)
     assert out.returncode == 0, out.stderr
