@@ -27,7 +27,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
+# Hydra's own compose, not config.compose: jobs() composes every job inside one
+# initialize_config_dir, which is what keeps a 150-job sweep's listing fast.
+from hydra import compose as hydra_compose
+from hydra import initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.types import Override, OverrideType
 from hydra.types import RunMode
@@ -37,7 +40,6 @@ from es_atari import config, runlog
 from es_atari.config import override_parser, unreadable_override
 from es_atari.progress import Budget, duration, remaining
 
-CONF = config.CONF_DIR
 STALE_AFTER_S = 3600.0
 
 
@@ -59,7 +61,7 @@ def overrides_of(sweep_dir: Path) -> list[str]:
     if saved.exists():
         task = OmegaConf.load(saved).hydra.overrides.task
         return [str(o) for o in task if not str(o).startswith("hydra.sweep.dir=")]
-    names = sorted(p.stem for p in (CONF / "sweep").glob("*.yaml"))
+    names = sorted(p.stem for p in (config.CONF_DIR / "sweep").glob("*.yaml"))
     parts = sweep_dir.resolve().parts
     for i in range(len(parts) - 2):
         if parts[i] == "sweeps" and parts[i + 1] in names:
@@ -80,9 +82,9 @@ def jobs(overrides: list[str], root: Path | None = None) -> list[Job]:
     directories under `root` instead of the sweep's hydra.sweep.dir, if given)."""
     config.register_configs()
     parser = override_parser()
-    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
+    with initialize_config_dir(version_base="1.3", config_dir=str(config.CONF_DIR)):
         fixed = [o for o in overrides if not parser.parse_override(o).is_sweep_override()]
-        base = compose(config_name="config", overrides=fixed, return_hydra_config=True)
+        base = hydra_compose(config_name="config", overrides=fixed, return_hydra_config=True)
         params = {k: str(v) for k, v in (base.hydra.sweeper.params or {}).items()}
         # A job's own overrides: the sweep file's params, replaced by the command line's value
         # of the same key, and the command line's sweeps; everything else is fixed for all jobs.
@@ -135,15 +137,15 @@ def _job_config(
             o.type == OverrideType.CHANGE
             and o.package is None
             and not o.key_or_group.startswith("hydra")
-            and not (CONF / o.key_or_group.replace(".", "/")).is_dir()
+            and not (config.CONF_DIR / o.key_or_group.replace(".", "/")).is_dir()
         )
         (values if plain else groups).append((text, o))
     key = tuple(fixed + [text for text, _ in groups])
     full = functools.partial(
-        compose, config_name="config", overrides=fixed + job, return_hydra_config=True
+        hydra_compose, config_name="config", overrides=fixed + job, return_hydra_config=True
     )
     if key not in shared:
-        base = compose(config_name="config", overrides=list(key), return_hydra_config=True)
+        base = hydra_compose(config_name="config", overrides=list(key), return_hydra_config=True)
         cfg = full()
         shared[key] = base if _read(_updated(base, values)) == _read(cfg) else None
         return cfg
