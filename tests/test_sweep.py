@@ -60,7 +60,9 @@ def test_jobs_that_share_one_compose_are_the_jobs_of_a_compose_each(overrides, m
     shared = jobs(overrides)
 
     def compose_each(fixed, job, _shared):
-        return sweep.compose(config_name="config", overrides=fixed + job, return_hydra_config=True)
+        return sweep.hydra_compose(
+            config_name="config", overrides=fixed + job, return_hydra_config=True
+        )
 
     monkeypatch.setattr(sweep, "_job_config", compose_each)
     assert shared == jobs(overrides)
