@@ -1,0 +1,3 @@
+- seed=1
+- game=Hopper
+- +sweep=mujoco_table1
