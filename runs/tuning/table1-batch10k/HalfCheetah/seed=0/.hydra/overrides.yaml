@@ -1,0 +1,6 @@
+- seed=0
+- game=HalfCheetah
+- +sweep=mujoco_table1
+- es.timesteps_per_batch=10000
+- budget.name=table1-batch10k
+- backend.workers=1

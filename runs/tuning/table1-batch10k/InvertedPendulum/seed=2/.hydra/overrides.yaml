@@ -1,0 +1,7 @@
+- seed=2
+- game=InvertedPendulum
+- +sweep=mujoco_table1
+- budget.per_game.InvertedDoublePendulum=3000000
+- es.timesteps_per_batch=10000
+- budget.name=table1-batch10k
+- backend.workers=1
