@@ -77,9 +77,21 @@ def _by_task(runs: list[Run]) -> dict[str, list[Run]]:
     return {t: out[t] for t in table1.TASKS if t in out}
 
 
+def _final_score(run: Run) -> str:
+    """The final theta's evaluation (eval.json): a seed stuck below the mean curve shows here."""
+    final = run.evaluation
+    if not final or final.get("mean") is None:
+        return "–"
+    n = len(final.get("scores") or []) or (final.get("protocol") or {}).get("episodes", "?")
+    return f"{float(final['mean']):.1f} ± {float(final.get('std') or 0.0):.1f} ({n})"
+
+
 def _runs_md(runs: list[Run], out: Path) -> str:
-    head = "| task | seed | budget | state | generations | timesteps | of budget | run |"
-    lines = [head, "|" + " --- |" * 8]
+    head = (
+        "| task | seed | budget | state | generations | timesteps | of budget "
+        "| final score (episodes) | run |"
+    )
+    lines = [head, "|" + " --- |" * 9]
     for r in sorted(runs, key=lambda r: (r.budget, r.game, r.seed)):
         logged = len(r.progress) and "steps" in r.progress
         steps = int(r.progress["steps"].iloc[-1]) if logged else r.frames
@@ -88,7 +100,7 @@ def _runs_md(runs: list[Run], out: Path) -> str:
         of = f"{limit:,}" if isinstance(limit, int) else ""
         lines.append(
             f"| {r.game} | {r.seed} | {r.budget} | {r.state} | {len(r.progress)} | {steps:,} "
-            f"| {of} | {path} |"
+            f"| {of} | {_final_score(r)} | {path} |"
         )
     return "\n".join(lines) + "\n"
 

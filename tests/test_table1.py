@@ -149,3 +149,13 @@ def test_the_curve_ends_with_the_final_thetas_evaluation():
     for other in ({**final, "theta_sha256": "b"}, {**final, "training_frames": 200_000}, None):
         c = table1_report.curve(_run([20.0, 60.0, 230.0], other))
         assert c is not None and c.timesteps.tolist() == [100_000, 200_000, 300_000]
+
+
+def test_the_runs_list_gives_each_seeds_final_score():
+    # The mean curve hides a seed stuck in a local optimum; its own evaluation shows it.
+    final = {"mean": 1111.64, "std": 1.51, "scores": [1111.0] * 10, "theta_sha256": "c"}
+    md = table1_report._runs_md([_run([20.0, 60.0, 230.0], final)], Path("."))
+    assert "| final score (episodes) |" in md.splitlines()[0]
+    assert "| 1111.6 ± 1.5 (10) |" in md.splitlines()[2]
+    md = table1_report._runs_md([_run([20.0, 60.0, 230.0], None)], Path("."))
+    assert "| – |" in md.splitlines()[2]
