@@ -1,0 +1,3 @@
+- seed=2
+- game=Hopper
+- +sweep=mujoco_table1
