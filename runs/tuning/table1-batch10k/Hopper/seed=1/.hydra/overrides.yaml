@@ -1,0 +1,7 @@
+- seed=1
+- game=Hopper
+- +sweep=mujoco_table1
+- budget.per_game.Hopper=10000000
+- es.timesteps_per_batch=10000
+- budget.name=table1-batch10k
+- backend.workers=1
