@@ -1,0 +1,3 @@
+- seed=1
+- game=Walker2d
+- +sweep=mujoco_table1
