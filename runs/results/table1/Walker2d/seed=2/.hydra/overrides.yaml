@@ -1,0 +1,3 @@
+- seed=2
+- game=Walker2d
+- +sweep=mujoco_table1
