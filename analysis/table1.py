@@ -240,12 +240,15 @@ def plot(
     reference: pd.DataFrame | None = None,
     interpolate: bool = False,
     log_x: bool = False,
+    seeds: Mapping[str, Sequence[Curve | tuple[Sequence[float], Sequence[float]]]] | None = None,
 ) -> Figure:
     """One panel per task: our curve, TRPO's four levels (dashed), our crossings and the paper's.
 
     Crossings are marked where ``compare`` puts them (circles: ours; triangles on each level:
-    the paper's ES timesteps). Uses matplotlib's object API (no pyplot, no display needed);
-    saved to ``path`` when given.
+    the paper's ES timesteps). ``seeds``, per task, are the single runs behind a mean curve,
+    drawn thin behind it: a mean can cross a level no single seed reaches, or hide a stalled
+    seed. Uses matplotlib's object API (no pyplot, no display needed); saved to ``path`` when
+    given.
     """
     from matplotlib.figure import Figure
 
@@ -257,7 +260,16 @@ def plot(
     fig = Figure(figsize=(4.2 * ncol, 3.2 * nrow), layout="constrained")
     axes = fig.subplots(nrow, ncol, squeeze=False).ravel()
     table = compare(ours, interpolate=interpolate, reference=ref) if names else None
+    per_seed = {task_name(k): [Curve.of(c) for c in v] for k, v in (seeds or {}).items()}
     for ax, name in zip(axes, names, strict=False):
+        for i, single in enumerate(per_seed.get(name, [])):
+            ax.plot(
+                single.timesteps,
+                single.scores,
+                color="0.6",
+                lw=0.6,
+                label="single seeds" if i == 0 else None,
+            )
         c = ours[name]
         ax.plot(c.timesteps, c.scores, color="C0", lw=1.5, label="ES (ours)")
         assert table is not None
@@ -281,12 +293,14 @@ def plot(
         ax.set_ylabel("score")
         if log_x:
             ax.set_xscale("log")
+        else:  # one exponent per axis: plain labels of 6-digit timesteps run into each other
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.grid(alpha=0.3)
     for ax in axes[len(names) :]:
         ax.set_visible(False)
     if names:
         axes[0].plot([], [], "v", color="0.4", label="paper ES reaches level")
-        axes[0].plot([], [], "o", color="0.4", label="ours reaches level")
+        axes[0].plot([], [], "o", color="0.4", label="our mean reaches level")
         axes[0].legend(fontsize=7, loc="best")
     fig.suptitle("MuJoCo: ES against TRPO's learning-progress levels (Table 3)", fontsize=11)
     if path is not None:

@@ -126,11 +126,12 @@ def write_section(runs: list[Run], out: Path) -> tuple[list[str], list[Path], di
     counted = [r for r in runs if r.budget not in PIPELINE_BUDGETS]
     for budget in sorted({r.budget for r in counted}):
         tasks = _by_task([r for r in counted if r.budget == budget])
-        curves = {}
+        curves, seed_curves = {}, {}
         for name, task_runs in tasks.items():
             found = [c for c in map(curve, task_runs) if c is not None]
             if found:
                 curves[name] = table1.mean_curve(found)
+                seed_curves[name] = found
         md.append(f"### {budget} budget\n")
         if not curves:
             md.append("No logged evaluation yet.\n")
@@ -144,12 +145,13 @@ def write_section(runs: list[Run], out: Path) -> tuple[list[str], list[Path], di
         md.append("Where the -v5 tasks differ from the paper's -v1 (docs/mujoco.md):\n")
         md.append("\n".join([*notes, f"- {ALL_TASKS}"]) + "\n")
         path = figures / f"{FIGURE_PREFIX}{budget}.png"
-        table1.plot(curves, path)
+        table1.plot(curves, path, seeds=seed_curves)
         written.append(path)
         md.append(f"![Table 1 curves, {budget}](figures/{path.name})\n")
         md.append(
-            "Each panel: our mean curve; dashed, TRPO's four levels; triangles, where the "
-            "paper's ES reached each level; circles, where ours did. Also as "
+            "Each panel: our mean curve over the seeds (thin grey: each seed); dashed, TRPO's "
+            "four levels; triangles, where the paper's ES reached each level; circles, where "
+            "the mean curve did. Also as "
             f"[CSV](table1_{budget}.csv).\n"
         )
         numbers[budget] = table.to_dict("records")

@@ -111,6 +111,20 @@ def test_plot_draws_curves_and_levels(tmp_path):
     assert len(visible[0].get_lines()) >= 1 + 4  # our curve + four level lines
 
 
+def test_plot_draws_each_seed_behind_the_mean(tmp_path):
+    pytest.importorskip("matplotlib")
+    a = Curve(np.array([0, 1e6, 2e6]), np.array([10.0, 1000.0, 2000.0]))
+    b = Curve(np.array([0, 1e6, 2e6]), np.array([10.0, 3000.0, 4000.0]))
+    mean = mean_curve([a, b])
+    bare = table1.plot({"Hopper": mean})
+    fig = table1.plot({"Hopper": mean}, tmp_path / "t.png", seeds={"Hopper-v5": [a, b]})
+    ax = fig.axes[0]
+    assert len(ax.get_lines()) == len(bare.axes[0].get_lines()) + 2
+    drawn = {tuple(line.get_ydata()) for line in ax.get_lines()}
+    assert {(10.0, 1000.0, 2000.0), (10.0, 3000.0, 4000.0)} <= drawn
+    assert "single seeds" in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
 def _run(evals: list[float], final: dict | None) -> Run:
     progress = pd.DataFrame(
         {
