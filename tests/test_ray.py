@@ -39,6 +39,11 @@ needs_cluster = pytest.mark.skipif(
 
 SMOKE = ("budget=smoke", "game=Pong", "seed=0", "evaluate.at_end=false", "checkpoint.every=2")
 GENERATIONS = 5
+# Table 1's path: the MLP policy, observation statistics merged from every actor's increments
+MUJOCO_SMOKE = (
+    *("env=mujoco", "policy=mlp", "es=mujoco", "budget=mujoco_smoke", "game=Hopper", "seed=0"),
+    *("es.calc_obstat_prob=0.5", "evaluate.at_end=false"),
+)
 
 
 def in_cluster(scenario: str, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
@@ -132,6 +137,21 @@ def test_an_actor_killed_mid_generation_costs_nothing(tmp_path, serial):
     assert "task(s) dealt again" in line and "started in its place, replaying" in line
 
 
+@needs_cluster
+@pytest.mark.slow
+def test_a_mujoco_run_on_the_cluster_matches_serial(tmp_path):
+    from es_atari.train import train
+
+    reference = train(make_config(*MUJOCO_SMOKE, "backend=serial"), tmp_path / "serial")
+    d = tmp_path / "run"
+    out = in_cluster("mujoco", str(d))
+    assert len(shas(d)) == 3 and shas(d) == shas(reference), out.stdout[-2000:]
+    obstat = [json.loads((r / "obstat_final.json").read_text()) for r in (d, reference)]
+    assert obstat[0] == obstat[1] and obstat[0]["count"] > 100
+    df = pd.read_csv(d / "progress.csv")
+    assert (df["workers"] == 2).all() and (df["worker_failures"] == 0).all()
+
+
 # --- what runs inside the namespace ---------------------------------------------------------
 
 
@@ -192,6 +212,9 @@ def _scenario(name: str, run_dir: Path, address: str, report: dict) -> None:
 
     from .workers import Counter
 
+    if name == "mujoco":  # 2 actors, one per node, as in "train"
+        train(make_config(*MUJOCO_SMOKE, "backend=ray", f"backend.address={address}"), run_dir)
+        return
     config = make_config(
         *SMOKE,
         "backend=ray",
