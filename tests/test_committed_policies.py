@@ -26,8 +26,8 @@ def _last_logged_sha(run_dir: Path) -> str:
 
 def test_trained_policies_are_committed():
     # README.md names them: Berzerk and Bowling beat the paper's ES, Beam Rider and Double Dunk
-    # reach 65.7% and 89.4% of its gain over random play, Freeway 74.5%.
-    for game in ("BeamRider", "Berzerk", "Bowling", "DoubleDunk", "Freeway"):
+    # reach 65.7% and 89.4% of its gain over random play, Freeway 74.5%, Frostbite 67.2%.
+    for game in ("BeamRider", "Berzerk", "Bowling", "DoubleDunk", "Freeway", "Frostbite"):
         assert RESULTS / "survey" / game / "seed=0" in POLICIES
 
 
