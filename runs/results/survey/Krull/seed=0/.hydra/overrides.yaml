@@ -1,0 +1,4 @@
+- game=Krull
+- seed=0
+- +sweep=all_games
+- budget=survey
