@@ -25,6 +25,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from . import test_mujoco_training
 from .conftest import ROOT, make_config
 
 # Under `make test` (pytest-xdist) every test here runs in the same process, one at a time: one
@@ -39,11 +40,9 @@ needs_cluster = pytest.mark.skipif(
 
 SMOKE = ("budget=smoke", "game=Pong", "seed=0", "evaluate.at_end=false", "checkpoint.every=2")
 GENERATIONS = 5
-# Table 1's path: the MLP policy, observation statistics merged from every actor's increments
-MUJOCO_SMOKE = (
-    *("env=mujoco", "policy=mlp", "es=mujoco", "budget=mujoco_smoke", "game=Hopper", "seed=0"),
-    *("es.calc_obstat_prob=0.5", "evaluate.at_end=false"),
-)
+# Table 1's path (the MLP policy, observation statistics merged from every actor's increments):
+# the smoke run of test_mujoco_training, without its final evaluation
+MUJOCO_SMOKE = (*test_mujoco_training.SMOKE, "evaluate.at_end=false")
 
 
 def in_cluster(scenario: str, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
