@@ -1,0 +1,4 @@
+- game=Venture
+- seed=0
+- +sweep=all_games
+- budget=survey
