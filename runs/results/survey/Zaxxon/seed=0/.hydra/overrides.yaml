@@ -1,0 +1,4 @@
+- game=Zaxxon
+- seed=0
+- +sweep=all_games
+- budget=survey
