@@ -72,6 +72,9 @@ class AtariEnv:
             repeat_action_probability=prep.repeat_action_probability,
             full_action_space=False,
             obs_type="grayscale",
+            # ALE has a frame cap of its own (108,000 in v5): make it ours, so that it never
+            # ends an episode that our cap would not
+            max_num_frames_per_episode=prep.max_episode_frames,
         )
         atari = self._gym_env.unwrapped
         atari.reset(seed=seed)  # seeds ALE's own generator and loads the ROM, once
@@ -109,7 +112,7 @@ class AtariEnv:
         for _ in range(noops):
             ale.act(NOOP)
             self.episode_frames += 1
-            if ale.game_over():  # as gymnasium does; cannot happen within 30 frames in practice
+            if ale.game_over(with_truncation=False):  # as gymnasium does; not within 30 frames
                 ale.reset_game()
         ale.getScreenGrayscale(self._raw[0])
         self._raw[1].fill(0)
@@ -133,7 +136,9 @@ class AtariEnv:
         for t in range(skip):
             reward += ale.act(ale_action)
             self.episode_frames += 1
-            if ale.game_over():
+            # the game's own end only: ALE's game_over() is also true at its frame cap, which
+            # would mark an episode stopped by the cap as terminated
+            if ale.game_over(with_truncation=False):
                 self.terminated = True
                 break
             if self.episode_frames >= self.prep.max_episode_frames:

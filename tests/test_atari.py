@@ -142,7 +142,17 @@ def test_episode_depends_only_on_noops_and_actions():
     assert first[2] == 12 + 4 + 120 * 4
 
 
+@pytest.mark.parametrize("cap", [100, 200_000])
+def test_ale_frame_cap_is_ours(cap):
+    # ALE ends episodes at its own cap (108,000 frames in v5) and reports it as a game over;
+    # with it equal to ours, an episode is never cut short of our cap nor counted as terminated
+    env = AtariEnv("ALE/Pong-v5", Preprocessing(max_episode_frames=cap))
+    assert env.ale.getInt("max_num_frames_per_episode") == cap
+
+
 def test_frame_cap_truncates():
+    # ALE's cap is 100 as well (above), so this is the 108,000-frame evaluation cap in small:
+    # the episode must end truncated, not terminated
     env = AtariEnv("ALE/Pong-v5", Preprocessing(max_episode_frames=100))
     env.reset(10)
     done, steps = False, 0
