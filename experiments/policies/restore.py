@@ -10,8 +10,9 @@ whatever the machine or the number of workers, the policy can be had again by tr
 
 1. composes the run's config from its game, seed and budget and refuses to train if any
    result-changing key differs from the committed run's last config (.hydra/);
-2. trains it under WORK/<the committed path> with `python -m es_atari` (an interrupted retrain
-   resumes from its checkpoint when the command is given again; a finished one is not retrained);
+2. trains it under WORK/<the committed path> with `python -m es_atari` (Ctrl-C stops it after
+   the current generation, with a checkpoint, and the same command resumes it from there; a
+   finished one is not retrained);
 3. compares the retrained progress.csv with the committed one, generation by generation
    (RESULT_COLUMNS: frames, episodes, returns, episode cap, theta's sha256), and the retrained
    evaluation's scores with the committed eval.json's;
@@ -25,9 +26,11 @@ is copied.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -38,6 +41,7 @@ import yaml
 
 from es_atari import runlog
 from es_atari.checkpoint import config_differences
+from es_atari.rundir import preempt_signals
 from es_atari.strategy import sha256_of
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -68,7 +72,37 @@ POLICY_FILES = (runlog.FINAL_THETA_FILE, runlog.REFERENCE_BATCH_FILE, runlog.OBS
 
 
 class RestoreError(Exception):
-    """A run that cannot be restored, in one line."""
+    """A run that cannot be restored, in one line; exit_status is the command's."""
+
+    def __init__(self, message: str, exit_status: int = 1) -> None:
+        super().__init__(message)
+        self.exit_status = exit_status
+
+
+def train(command: list[str]) -> tuple[int, int | None]:
+    """Run the training and wait for it: (its exit status, the first stop signal passed on).
+
+    The training runs in a process group of its own, and each SIGINT, SIGTERM or preemption
+    signal this process gets is passed on to it once. So a terminal's Ctrl-C reaches it exactly
+    once, as if it had been started by hand (the first asks for a stop after the generation, with
+    a checkpoint; a second stops at once), and this process waits for it to exit rather than
+    killing it as subprocess.run does on KeyboardInterrupt, which lost the checkpoint.
+    """
+    child = subprocess.Popen(command, cwd=ROOT, process_group=0)
+    received: list[int] = []
+
+    def pass_on(signum: int, _frame: object) -> None:
+        received.append(signum)
+        with contextlib.suppress(ProcessLookupError):
+            child.send_signal(signum)
+
+    signums = (signal.SIGINT, signal.SIGTERM, *preempt_signals())
+    previous = {signum: signal.signal(signum, pass_on) for signum in signums}
+    try:
+        return child.wait(), (received[0] if received else None)
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def last_config(run_dir: Path) -> dict[str, Any]:
@@ -159,8 +193,14 @@ def restore(committed: Path, work_root: Path, commit: bool, python: str = sys.ex
     work_dir = work_root.resolve() / relative
     overrides = training_overrides(committed, work_dir)
     print(f"training: {python} -m es_atari {' '.join(overrides)}", flush=True)
-    rc = subprocess.run([python, "-m", "es_atari", *overrides], cwd=ROOT).returncode
-    if rc != 0:
+    rc, stopped_by = train([python, "-m", "es_atari", *overrides])
+    if rc != 0 and stopped_by is not None:
+        raise RestoreError(
+            f"training stopped by {signal.Signals(stopped_by).name} (its last line says where it "
+            "checkpointed); the same command resumes it",
+            exit_status=rc if rc > 0 else 128 + stopped_by,
+        )
+    if rc != 0:  # a training that finished despite a late signal is compared all the same
         raise RestoreError(f"training ended with exit status {rc}; the same command resumes it")
     words = compare(committed, work_dir)
     copied = []
@@ -191,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         words = restore(args.committed, args.work, commit=not args.no_commit)
     except RestoreError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 1
+        return e.exit_status
     print(f"restored: {words}", flush=True)
     return 0
 
