@@ -29,8 +29,10 @@ def test_trained_policies_are_committed():
     # reach 65.7% and 89.4% of its gain over random play, Freeway 74.5%, Frostbite 67.2%.
     for game in ("BeamRider", "Berzerk", "Bowling", "DoubleDunk", "Freeway", "Frostbite"):
         assert RESULTS / "survey" / game / "seed=0" in POLICIES
-    # and the headline Pong run at `local` (+21.0), brought back by experiments/policies/restore.py
-    assert RESULTS / "local" / "Pong" / "seed=1" in POLICIES
+    # and the headline Pong runs at `local` (+8.1, +21.0), brought back by
+    # experiments/policies/restore.py
+    for seed in (0, 1):
+        assert RESULTS / "local" / "Pong" / f"seed={seed}" in POLICIES
 
 
 @pytest.mark.parametrize("run_dir", POLICIES, ids=lambda d: str(d.relative_to(RESULTS)))
