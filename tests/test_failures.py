@@ -19,11 +19,12 @@ from es_atari import checkpoint, runlog, strategy
 from es_atari.backends import WorkerError, make_backend
 from es_atari.config import kind, load_run_config
 from es_atari.rundir import TrainingStopped
+from es_atari.runlog import logged_generations
 from es_atari.train import train
 
 from . import test_resume
 from .conftest import ROOT, make_config, pool_worker_pids
-from .test_resume import BASE, command, rows, shas
+from .test_resume import BASE, command, shas
 from .workers import Counter, restart
 
 reference = test_resume.reference  # the uninterrupted 6-generation smoke run (a fixture)
@@ -121,7 +122,11 @@ def _kill_a_worker_after(proc: subprocess.Popen, run_dir: Path, generations: int
 
     def kill() -> None:
         deadline = time.time() + 240
-        while time.time() < deadline and rows(run_dir) < generations and proc.poll() is None:
+        while (
+            time.time() < deadline
+            and logged_generations(run_dir) < generations
+            and proc.poll() is None
+        ):
             time.sleep(0.05)
         time.sleep(0.3)
         workers = pool_worker_pids(proc.pid)
@@ -184,7 +189,8 @@ def test_non_finite_numbers_stop_the_run_before_they_are_checkpointed(tmp_path, 
         train(config, d)
     assert "the last checkpoint (generation 1) is intact" in str(e.value)
     assert "\n" not in str(e.value)
-    assert checkpoint.checkpoints(d) == [0, 1] and rows(d) == 1  # the start and generation 1
+    # the start and generation 1
+    assert checkpoint.checkpoints(d) == [0, 1] and logged_generations(d) == 1
     with np.load(checkpoint.npz_path(d, 1)) as ckpt:
         assert np.isfinite(ckpt["theta"]).all()
     assert runlog.read_json(d / runlog.STATUS_FILE)["state"] == "failed"

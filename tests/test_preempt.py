@@ -11,9 +11,10 @@ from pathlib import Path
 import pytest
 
 from es_atari import checkpoint, rundir, runlog
+from es_atari.runlog import logged_generations
 
 from .conftest import ROOT
-from .test_resume import command, rows, run_cli, shas
+from .test_resume import command, run_cli, shas
 
 GENERATIONS = "budget.generations=3"
 
@@ -33,7 +34,7 @@ def test_sigusr2_stops_with_a_checkpoint_and_resume_is_bit_identical(tmp_path, u
         command(d, GENERATIONS), cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE
     )
     deadline = time.time() + 180
-    while rows(d) < 1 and proc.poll() is None and time.time() < deadline:
+    while logged_generations(d) < 1 and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
     proc.send_signal(signal.SIGUSR2)  # what Slurm sends, via submitit, before the kill
     out, err = proc.communicate(timeout=600)
@@ -41,7 +42,8 @@ def test_sigusr2_stops_with_a_checkpoint_and_resume_is_bit_identical(tmp_path, u
     assert "SIGUSR2: stopping after this generation" in out + err and "Traceback" not in err
     assert "Continue with: python -m es_atari" in err
     assert runlog.read_json(d / runlog.STATUS_FILE)["state"] == "interrupted"
-    assert checkpoint.checkpoints(d)[-1] == rows(d) < 3  # a checkpoint of the last generation
+    # a checkpoint of the last generation
+    assert checkpoint.checkpoints(d)[-1] == logged_generations(d) < 3
     out = run_cli(d, GENERATIONS, timeout=600)  # what the requeued job runs: the same command
     assert out.returncode == 0, out.stderr
     assert shas(d) == shas(uninterrupted)

@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from es_atari import checkpoint, runlog
+from es_atari.runlog import logged_generations
 from es_atari.strategy import sha256_of
 from experiments.policies import restore
 from tests.conftest import ROOT
@@ -79,13 +80,6 @@ def test_a_directory_without_a_run_is_a_one_line_error(tmp_path, capsys):
     assert err.count("\n") == 1 and "not a run directory" in err
 
 
-def _generations(run_dir: Path) -> int:
-    try:
-        return len((run_dir / runlog.PROGRESS_FILE).read_text().splitlines()) - 1
-    except FileNotFoundError:
-        return 0
-
-
 @pytest.mark.slow
 def test_ctrl_c_stops_the_retrain_after_its_generation_with_a_checkpoint(tmp_path, capfd):
     """Ctrl-C reaches the whole foreground process group. The retrain gets it once, through
@@ -102,7 +96,7 @@ def test_ctrl_c_stops_the_retrain_after_its_generation_with_a_checkpoint(tmp_pat
         start_new_session=True,  # its own group, as a shell gives a foreground job
     )
     deadline = time.time() + 120
-    while _generations(trained) < 1 and proc.poll() is None and time.time() < deadline:
+    while logged_generations(trained) < 1 and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # what the terminal does on Ctrl-C
     _, err = proc.communicate(timeout=120)
@@ -110,7 +104,7 @@ def test_ctrl_c_stops_the_retrain_after_its_generation_with_a_checkpoint(tmp_pat
     assert "Traceback" not in err, err
     assert err.strip().splitlines()[-1].startswith("error: training stopped by SIGINT"), err
     assert runlog.read_json(trained / runlog.STATUS_FILE)["state"] == "interrupted"
-    assert checkpoint.checkpoints(trained)[-1] == _generations(trained) < 3
+    assert checkpoint.checkpoints(trained)[-1] == logged_generations(trained) < 3
     assert not (committed / runlog.FINAL_THETA_FILE).exists()
     words = restore.restore(committed, work, commit=False)
     assert "resuming" in "".join(capfd.readouterr())  # from the checkpoint, not started over

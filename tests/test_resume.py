@@ -18,6 +18,7 @@ import psutil
 import pytest
 
 from es_atari import checkpoint, runlog
+from es_atari.runlog import logged_generations
 
 from .conftest import ROOT, make_config, pool_worker_pids, python_m
 
@@ -68,13 +69,6 @@ def reference(tmp_path_factory) -> Path:
     return d
 
 
-def rows(run_dir: Path) -> int:
-    try:
-        return len(pd.read_csv(run_dir / runlog.PROGRESS_FILE))
-    except (FileNotFoundError, pd.errors.EmptyDataError):
-        return 0
-
-
 @pytest.mark.slow
 def test_sigkill_at_random_points_then_resume_is_bit_identical(tmp_path, reference):
     d = tmp_path / "run"
@@ -87,9 +81,9 @@ def test_sigkill_at_random_points_then_resume_is_bit_identical(tmp_path, referen
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
-        before = rows(d)
+        before = logged_generations(d)
         deadline = time.time() + 120
-        while proc.poll() is None and rows(d) <= before and time.time() < deadline:
+        while proc.poll() is None and logged_generations(d) <= before and time.time() < deadline:
             time.sleep(0.05)  # wait for one more generation, then kill somewhere in the next
         time.sleep(float(rng.uniform(0.0, 1.2)))
         if proc.poll() is None:
@@ -113,11 +107,11 @@ def test_a_run_killed_before_its_first_due_checkpoint_is_continued(tmp_path, ref
     d = tmp_path / "run"
     proc = start(d, "checkpoint.every=100")
     deadline = time.time() + 120
-    while proc.poll() is None and rows(d) < 2 and time.time() < deadline:
+    while proc.poll() is None and logged_generations(d) < 2 and time.time() < deadline:
         time.sleep(0.05)
     proc.kill()  # SIGKILL: no exit checkpoint
     proc.wait()
-    assert rows(d) >= 1 and checkpoint.checkpoints(d) == [0]
+    assert logged_generations(d) >= 1 and checkpoint.checkpoints(d) == [0]
     out = run_cli(d, "budget.generations=6", "checkpoint.every=100")
     assert out.returncode == 0, out.stderr
     assert "resuming" in out.stdout + out.stderr
@@ -129,7 +123,7 @@ def test_a_run_killed_before_its_first_due_checkpoint_is_continued(tmp_path, ref
 def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, signum):
     d = tmp_path / "run"
     proc = start(d)
-    while rows(d) < 1 and proc.poll() is None:
+    while logged_generations(d) < 1 and proc.poll() is None:
         time.sleep(0.05)
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=60)
@@ -138,8 +132,9 @@ def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, s
     assert "Traceback" not in err
     status = runlog.read_json(d / runlog.STATUS_FILE)
     assert status["state"] == "interrupted"
-    assert checkpoint.checkpoints(d)[-1] == rows(d)  # a checkpoint of the last generation
-    assert rows(d) < 6
+    # a checkpoint of the last generation
+    assert checkpoint.checkpoints(d)[-1] == logged_generations(d)
+    assert logged_generations(d) < 6
     out = run_cli(d, "budget.generations=6")
     assert out.returncode == 0, out.stderr
     assert shas(d) == shas(reference)
@@ -178,7 +173,7 @@ def _kill_a_worker_in_generation_2(run_dir: Path, *extra: str) -> tuple[subproce
         stderr=subprocess.PIPE,
     )
     deadline = time.time() + 120
-    while rows(run_dir) < 2 and proc.poll() is None and time.time() < deadline:
+    while logged_generations(run_dir) < 2 and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
     time.sleep(0.3)  # generation 2 is under way (the checkpoint of 1 is written)
     workers = pool_worker_pids(proc.pid)
@@ -216,7 +211,7 @@ def test_with_no_failures_allowed_a_killed_worker_stops_in_one_line_and_resume_i
     status = runlog.read_json(d / runlog.STATUS_FILE)
     assert status["state"] == "failed" and "died" in status["error"]
     latest = checkpoint.latest_valid(d)
-    assert latest is not None and latest["generation"] == rows(d) >= 2
+    assert latest is not None and latest["generation"] == logged_generations(d) >= 2
     out = run_cli(d, "budget.generations=4", "backend.workers=2")
     assert out.returncode == 0, out.stderr
     assert shas(d) == shas(reference)[:4]
@@ -272,13 +267,13 @@ def test_a_run_copied_without_its_checkpoints_is_never_restarted_over_its_log(tm
 def test_a_second_process_on_the_same_run_directory_is_refused(tmp_path):
     d = tmp_path / "run"
     first = start(d)
-    while rows(d) < 1 and first.poll() is None:
+    while logged_generations(d) < 1 and first.poll() is None:
         time.sleep(0.05)
     second = run_cli(d, "budget.generations=6")
     assert second.returncode == 2 and "Traceback" not in second.stderr
     assert f"in use by another training process (pid {first.pid})" in second.stderr
     first.communicate(timeout=180)
-    assert first.returncode == 0 and rows(d) == 6  # the first run was not disturbed
+    assert first.returncode == 0 and logged_generations(d) == 6  # the first run was not disturbed
 
 
 def test_unwritable_run_directory_is_reported_before_training(tmp_path):

@@ -11,12 +11,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from es_atari import checkpoint, runlog
 from es_atari.__main__ import STOPPING_FILE
+from es_atari.runlog import logged_generations
 
 from .conftest import ROOT
 
@@ -29,11 +29,6 @@ SWEEP = (
     "seed=0",
     "game=Swimmer,Hopper,InvertedPendulum",
 )
-
-
-def _generations(run_dir: Path) -> int:
-    progress = run_dir / runlog.PROGRESS_FILE
-    return max(len(progress.read_text().splitlines()) - 1, 0) if progress.exists() else 0
 
 
 @pytest.mark.slow
@@ -62,7 +57,7 @@ def test_ctrl_c_stops_the_sweep_with_its_running_jobs_checkpointed(
     )
     try:
         deadline = time.monotonic() + 240
-        while min(_generations(tmp_path / game / "seed=0") for game in running) < 2:
+        while min(logged_generations(tmp_path / game / "seed=0") for game in running) < 2:
             assert proc.poll() is None and time.monotonic() < deadline, "the jobs never got going"
             time.sleep(0.5)
         (os.killpg if to_group else os.kill)(proc.pid, signum)  # Ctrl-C: the whole group
@@ -77,7 +72,7 @@ def test_ctrl_c_stops_the_sweep_with_its_running_jobs_checkpointed(
         run_dir = tmp_path / game / "seed=0"
         status = runlog.read_json(run_dir / runlog.STATUS_FILE)
         assert status["state"] == "interrupted", (game, status)
-        assert checkpoint.checkpoints(run_dir)[-1] == _generations(run_dir)  # all logged
+        assert checkpoint.checkpoints(run_dir)[-1] == logged_generations(run_dir)  # all logged
     for game in {"Swimmer", "Hopper", "InvertedPendulum"} - set(running):
         assert not (tmp_path / game / "seed=0" / runlog.STATUS_FILE).exists(), game
     assert not (tmp_path / STOPPING_FILE).exists()

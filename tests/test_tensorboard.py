@@ -11,9 +11,10 @@ import pandas as pd
 import pytest
 
 from es_atari import checkpoint, runlog, tensorboard
+from es_atari.runlog import logged_generations
 
 from .conftest import ROOT
-from .test_resume import command, rows
+from .test_resume import command
 
 TB = ("+logging=tensorboard", "budget.generations=5", "checkpoint.every=2")
 
@@ -46,11 +47,11 @@ def test_event_files_hold_the_progress_rows_once_across_a_kill_and_resume(tmp_pa
         command(d, *TB), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     deadline = time.time() + 180
-    while rows(d) < 3 and proc.poll() is None and time.time() < deadline:
+    while logged_generations(d) < 3 and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
     proc.kill()  # after generation 2's row, before its checkpoint (every 2): it is redone
     proc.wait()
-    logged = rows(d)
+    logged = logged_generations(d)
     assert checkpoint.checkpoints(d)[-1] < logged < 5, "killed too late to test the resume"
     before = scalars(d / tensorboard.DIR)["counters/generation"]
     # written as each row was, just before it: a kill between the two leaves one row more here,

@@ -15,9 +15,10 @@ import pytest
 
 from es_atari import checkpoint, progress, runlog, sweep
 from es_atari.evaluate import CHECKPOINT_EVAL_FILE, EvaluationError, evaluate_run
+from es_atari.runlog import logged_generations
 
 from .conftest import ROOT, python_m
-from .test_resume import command, rows
+from .test_resume import command
 
 VIDEO_STEPS = 30
 
@@ -57,7 +58,7 @@ def test_checkpoints_of_a_run_in_training_and_of_a_stopped_run_are_watched_from_
     )
     try:
         deadline = time.time() + 300
-        while rows(d) < 2 and proc.poll() is None and time.time() < deadline:
+        while logged_generations(d) < 2 and proc.poll() is None and time.time() < deadline:
             time.sleep(0.1)
         assert proc.poll() is None, "the run ended before it could be watched"
         # while it trains: generation 1's checkpoint, with its videos
