@@ -52,6 +52,7 @@ TASKS: dict[str, Task] = {
     for t in (
         Task("HalfCheetah", "HalfCheetah-v5", "continuous:"),
         Task("Hopper", "Hopper-v5", "uniform:10"),
+        Task("Humanoid", "Humanoid-v5", "continuous:"),
         Task("InvertedDoublePendulum", "InvertedDoublePendulum-v5", "continuous:"),
         Task("InvertedPendulum", "InvertedPendulum-v5", "continuous:"),
         Task("Swimmer", "Swimmer-v5", "uniform:10"),

@@ -18,7 +18,13 @@ episodes_per_batch: 100      # HJ has 10000, which cannot be what Table 1 used: 
                              # (HalfCheetah) and 5.88e5 (Swimmer) timesteps in all. At 100 or
                              # less, timesteps_per_batch is the criterion that ends a batch
                              # (docs/mujoco.md, "Batch size").
-timesteps_per_batch: 100000  # HJ config.timesteps_per_batch (training episodes only, as ES)
+timesteps_per_batch: 10000   # HJ has 100000 (training episodes only, as ES). Table 3's ES
+                             # timesteps imply the smaller batch: at 1e5, InvertedPendulum's whole
+                             # budget is 7 updates and its 25% level (6.25e4 timesteps in Table 3)
+                             # comes before the first update; at 1e4 every task's levels come
+                             # within reach, and HalfCheetah and Swimmer, whose episodes never
+                             # end early, get the same batches either way (docs/mujoco.md,
+                             # "Batch size"). budget=humanoid sets HJ's 1e5 for Humanoid
 wave_episodes: 20            # episodes dealt per wave: the batch grows by whole waves (so it
                              # overshoots the minimums by less than one wave); a wave should hold
                              # several episodes per worker so that none waits long at its end
