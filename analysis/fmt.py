@@ -10,6 +10,7 @@ import pandas as pd
 
 SIGN_MARK = "†"  # a sign the paper's text lost and that could not be verified
 LOGGED_MARK = "*"  # a provisional score: the last logged evaluation, not a Table 2 one
+CAPPED_MARK = "‡"  # a result whose evaluation episodes mostly ran to the frame cap
 
 
 def fmt(x: Any, digits: int = 1) -> str:

@@ -10,7 +10,7 @@ from typing import Any
 import pandas as pd
 
 from analysis import aggregate_figures, curves, table1_report, tables
-from analysis.fmt import LOGGED_MARK, SIGN_MARK
+from analysis.fmt import CAPPED_MARK, LOGGED_MARK, SIGN_MARK
 from analysis.fmt import fmt as _fmt
 from analysis.fmt import frames as _frames
 from analysis.fmt import markdown as _md
@@ -33,6 +33,16 @@ def _from_eval(row: pd.Series, budget: str) -> bool:
     return bool(value) if pd.notna(value) else False
 
 
+def _capped(row: pd.Series, budget: str) -> bool:
+    """Whether a cell of ours is capped (tables.CAPPED_TEST); NaN (no cell) is not."""
+    value = row[f"{tables.ours_column(budget)}_capped"]
+    return bool(value) if pd.notna(value) else False
+
+
+def _game_cell(row: pd.Series) -> str:
+    return row["game"] + (f" {SIGN_MARK}" if row["sign_unverified"] else "")
+
+
 def _ours_cell(row: pd.Series, budget: str) -> str:
     c = tables.ours_column(budget)
     if pd.isna(row[c]):
@@ -42,6 +52,8 @@ def _ours_cell(row: pd.Series, budget: str) -> str:
         cell += f" ± {_fmt(row[f'{c}_std'])}"
     if not _from_eval(row, budget):
         cell += LOGGED_MARK
+    if _capped(row, budget):
+        cell += CAPPED_MARK
     return cell
 
 
@@ -57,7 +69,7 @@ def table2_markdown(table: pd.DataFrame) -> str:
         head += [f"ES (ours, {b})", f"seeds ({b})", f"frames ({b})"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for _, row in table.iterrows():
-        cells = [row["game"] + (f" {SIGN_MARK}" if isinstance(row["sign_note"], str) else "")]
+        cells = [_game_cell(row)]
         for column in PAPER_COLUMNS:
             value = _fmt(row[column])
             cells.append(f"**{value}**" if value and row["best_paper"] == column else value)
@@ -80,14 +92,14 @@ def table2_latex(table: pd.DataFrame) -> str:
     ]
     for _, row in table.iterrows():
         cells = [
-            row["game"].replace("&", "\\&")
-            + ("$^\\dagger$" if isinstance(row["sign_note"], str) else "")
+            row["game"].replace("&", "\\&") + ("$^\\dagger$" if row["sign_unverified"] else "")
         ]
         for column in PAPER_COLUMNS:
             value = _fmt(row[column])
             cells.append(f"\\textbf{{{value}}}" if value and row["best_paper"] == column else value)
         for b in budgets:
             cell = _ours_cell(row, b).replace("±", "$\\pm$").replace(LOGGED_MARK, "$^*$")
+            cell = cell.replace(CAPPED_MARK, "$^\\ddagger$")
             cells += [cell, _seeds(row, b), _frames(row[f"{tables.ours_column(b)}_frames"])]
         lines.append(" & ".join(cells) + " \\\\")
     lines += ["\\bottomrule", "\\end{tabular}"]
@@ -119,8 +131,9 @@ def beside_paper(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def _above_summary(above: pd.DataFrame) -> pd.DataFrame:
-    """Per budget: how many counted games are clearly above random play, and which games' means
-    beat the paper's ES at 1 billion frames outright."""
+    """Per budget: how many counted games are clearly above random play, which games' means
+    beat the paper's ES at 1 billion frames outright, and which are capped (never counted as
+    beating it)."""
     rows = []
     for budget, group in above.groupby("budget", sort=False):
         beats = group[group["beats_paper_es"]]["game"]
@@ -131,6 +144,10 @@ def _above_summary(above: pd.DataFrame) -> pd.DataFrame:
                 "clearly above random": int(group["above_random"].sum()),
                 "not": ", ".join(group[~group["above_random"]]["game"]) or "none",
                 "beat the paper's ES (1e9 frames) outright": ", ".join(beats) or "none",
+                f"capped ({CAPPED_MARK}), not counted as beating it": ", ".join(
+                    group[group["capped"]]["game"]
+                )
+                or "none",
             }
         )
     return pd.DataFrame(rows)
@@ -249,8 +266,11 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
         "the training episode cap) where no run of that game and budget has a Table 2 "
         "evaluation yet; it is not counted below. Bold: the best of the paper's five columns, "
         f"recomputed from the signed values. `{SIGN_MARK}`: the HyperNEAT and A2C FF signs of "
-        "this game could not be verified (reference/README.md). Games we have not run are "
-        "blank. Also as [CSV](table2.csv) and [LaTeX](table2.tex).\n"
+        "this game could not be verified (reference/README.md). "
+        f"`{CAPPED_MARK}`: capped, {tables.CAPPED_TEST}: the score is mostly of games cut "
+        "short (a policy can stall a game, as in Tennis), not of games played out; it stands "
+        "as the protocol's score in the counts below but never as beating the paper's ES. "
+        "Games we have not run are blank. Also as [CSV](table2.csv) and [LaTeX](table2.tex).\n"
     )
     md.append(table2_markdown(table))
     beside = beside_paper(table)
@@ -261,13 +281,17 @@ def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> 
             "with the no-op random score; it equals our human-normalised score over the paper "
             "ES's (the human score cancels), so 100% is the paper's ES at 1 billion frames and "
             "0% is random play (blank where the paper's ES is no better than random). Share of "
-            "the paper's frames: our training frames / 1e9.\n"
+            f"the paper's frames: our training frames / 1e9. `{LOGGED_MARK}`, `{CAPPED_MARK}`: "
+            "as in Table 2.\n"
         )
         md.append(_md(beside, 1))
     if len(above):
         md.append("### Above random play, and beyond the paper's ES\n")
-        md.append(f"Clearly above random play: {tables.ABOVE_RANDOM_TEST}. Per game: "
-                  "[above_random.csv](above_random.csv).\n")  # fmt: skip
+        md.append(
+            f"Clearly above random play: {tables.ABOVE_RANDOM_TEST}. Beating the paper's ES "
+            f"outright: a mean above its score, not capped ({CAPPED_MARK}: {tables.CAPPED_TEST}). "
+            "Per game: [above_random.csv](above_random.csv).\n"
+        )
         md.append(_md(_above_summary(above), 0))
     md.append("## Summary\n")
     md.append(

@@ -14,8 +14,10 @@ Crossing convention: the paper does not say how it read ES's timesteps off its c
 default here is the **first logged point whose score is at or above the level** (no
 interpolation): a curve logged once per generation then reports the timestep count at the end
 of the first generation that got there. ``interpolate=True`` instead places the crossing on the
-straight line between that point and the one before it. Points with a NaN score (a generation
-without an evaluation episode) are dropped first.
+straight line between that point and the one before it. Either way, a level the curve's first
+logged point already reaches was crossed somewhere before it: that timestep is an upper bound
+set by the logging step, not a measured crossing, and reads "≤ N" (``ours_upper_bound``).
+Points with a NaN score (a generation without an evaluation episode) are dropped first.
 
 Which score: the reference code logs ``EvalEpRewMean`` (unperturbed theta, no action noise) and
 ``EpRewMean`` (the perturbed population); the paper's curves do not say which. Pass whichever
@@ -50,6 +52,12 @@ TASKS = (
     "InvertedPendulum",
     "Swimmer",
     "Walker2d",
+)
+UPPER_BOUND = "≤ "
+UPPER_BOUND_NOTE = (
+    "≤: the first logged generation already reaches the level, so the curve crossed it somewhere "
+    "before that point; the timesteps (and the ratios) are an upper bound set by the logging "
+    "step, not a measured crossing."
 )
 VERSION_NOTE = (
     "Our runs use gymnasium's -v5 tasks on a current MuJoCo; the paper's TRPO levels come from "
@@ -178,8 +186,9 @@ def compare(
 
     Columns: environment, pct_trpo_progress, trpo_score, trpo_timesteps, es_timesteps_paper,
     es_over_trpo_paper, ours_timesteps (NaN if not reached), ours_over_trpo, ours_over_es_paper,
-    ours_logged_until (the curve's last timestep), ours (a display string: the timestep count or
-    "not reached in N timesteps").
+    ours_upper_bound (the first logged point already reaches the level: ours_timesteps and the
+    ratios are upper bounds), ours_logged_until (the curve's last timestep), ours (a display
+    string: the timestep count, "≤" it for an upper bound, or "not reached in N timesteps").
     """
     ref = table3() if reference is None else reference
     ours = {task_name(k): Curve.of(v) for k, v in curves.items()}
@@ -190,6 +199,8 @@ def compare(
         c = ours[r.environment]
         hit = first_reach(c, float(r.trpo_score), interpolate=interpolate)
         t = math.nan if hit is None else hit
+        # The first hit is the first point only when the curve starts at or above the level.
+        bound = hit is not None and bool(c.scores[0] >= float(r.trpo_score))
         rows.append(
             {
                 "environment": r.environment,
@@ -201,21 +212,27 @@ def compare(
                 "ours_timesteps": t,
                 "ours_over_trpo": t / float(r.trpo_timesteps),
                 "ours_over_es_paper": t / float(r.es_timesteps),
+                "ours_upper_bound": bound,
                 "ours_logged_until": c.last_timestep,
-                "ours": (
-                    f"not reached in {c.last_timestep:.3g} timesteps" if hit is None else f"{t:.3g}"
-                ),
+                "ours": _ours_text(hit, bound, c.last_timestep),
             }
         )
     return pd.DataFrame(rows)
 
 
-def _ratio(x: float) -> str:
-    return "–" if math.isnan(x) else f"{x:.2f}"
+def _ours_text(hit: float | None, bound: bool, logged_until: float) -> str:
+    if hit is None:
+        return f"not reached in {logged_until:.3g} timesteps"
+    return f"{UPPER_BOUND if bound else ''}{hit:.3g}"
+
+
+def _ratio(x: float, bound: bool = False) -> str:
+    return "–" if math.isnan(x) else f"{UPPER_BOUND if bound else ''}{x:.2f}"
 
 
 def to_markdown(df: pd.DataFrame) -> str:
-    """``compare``'s table as GitHub markdown, with the environment-version caveat below it."""
+    """``compare``'s table as GitHub markdown, with the environment-version caveat below it (and
+    what "≤" means, where a cell has it)."""
     head = (
         "| Environment | Level | TRPO score | TRPO timesteps | ES timesteps (paper) "
         "| ES / TRPO (paper) | Ours | Ours / TRPO | Ours / ES (paper) |\n"
@@ -224,10 +241,13 @@ def to_markdown(df: pd.DataFrame) -> str:
     lines = [
         f"| {r.environment} | {r.pct_trpo_progress}% | {r.trpo_score:.2f} "
         f"| {r.trpo_timesteps:.3g} | {r.es_timesteps_paper:.3g} | {r.es_over_trpo_paper:.2f} "
-        f"| {r.ours} | {_ratio(r.ours_over_trpo)} | {_ratio(r.ours_over_es_paper)} |"
+        f"| {r.ours} | {_ratio(r.ours_over_trpo, r.ours_upper_bound)} "
+        f"| {_ratio(r.ours_over_es_paper, r.ours_upper_bound)} |"
         for r in df.itertuples()
     ]
-    return head + "\n".join(lines) + f"\n\n{VERSION_NOTE}\n"
+    bound = "ours_upper_bound" in df and bool(df["ours_upper_bound"].any())
+    notes = f"{UPPER_BOUND_NOTE}\n\n" if bound else ""
+    return head + "\n".join(lines) + f"\n\n{notes}{VERSION_NOTE}\n"
 
 
 # --- the plot ----------------------------------------------------------------------------------

@@ -118,7 +118,8 @@ def write_section(runs: list[Run], out: Path) -> tuple[list[str], list[Path], di
         "evaluation, `eval.json`) against timesteps of every rollout, evaluation rollouts "
         "included, as the reference counts them; the mean runs over the "
         "span every seed covers. A level counts as reached at the first logged generation at or "
-        "above it (no interpolation). `Ours / TRPO` is the analogue of the paper's Table 1; "
+        "above it (no interpolation); `≤` where that is the first logged generation (an upper "
+        "bound, not a measured crossing). `Ours / TRPO` is the analogue of the paper's Table 1; "
         "`Ours / ES (paper)` sets ours beside the paper's ES.\n"
     )
     written: list[Path] = []

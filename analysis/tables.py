@@ -35,6 +35,46 @@ ABOVE_RANDOM_TEST = (
 )
 
 
+# reference/table2_paper.csv's sign_note: a note with this word flags a game whose HyperNEAT and
+# A2C FF signs could not be verified; other notes (Skiing's) record a sign that was fixed.
+UNVERIFIED = "unverified"
+# A cell is "capped" when more than half of its evaluation episodes (pooled over its seeds) hit
+# the evaluation's frame cap. One long episode is ordinary in a long game, but when most of them
+# run to the cap the mean is mostly of games cut short (Tennis's -1.0: a policy that stalls the
+# game), not of games played out, so it is marked and never counted as beating the paper's ES.
+CAPPED_SHARE = 0.5
+CAPPED_TEST = (
+    "more than half of the cell's Table 2 evaluation episodes (pooled over its seeds) ran to the "
+    "evaluation's frame cap (108,000 frames) instead of ending with the game"
+)
+
+
+def sign_unverified(note: object) -> bool:
+    """Whether a sign_note flags the game's HyperNEAT and A2C FF signs as unverified."""
+    return isinstance(note, str) and UNVERIFIED in note.lower()
+
+
+def capped_episodes(evaluation: dict | None) -> tuple[int, int]:
+    """(episodes that hit the frame cap, episodes) of an eval.json. Each episode's frames against
+    the protocol's max_frames where both are recorded, else its truncated flag (the episode was
+    cut, not ended by the game); (0, 0) without an evaluation."""
+    if not evaluation:
+        return 0, 0
+    n = len(evaluation.get("scores") or [])
+    frames = evaluation.get("episode_frames")
+    cap = (evaluation.get("protocol") or {}).get("max_frames")
+    if frames and cap is not None:
+        return sum(int(f) >= int(cap) for f in frames), len(frames)
+    truncated = evaluation.get("truncated")
+    if truncated:
+        return sum(bool(t) for t in truncated), len(truncated)
+    return 0, n
+
+
+def is_capped(capped: float, episodes: float) -> bool:
+    return bool(episodes > 0 and capped > CAPPED_SHARE * episodes)
+
+
 def ours_column(budget: str) -> str:
     return f"ours_{budget}"
 
@@ -53,12 +93,15 @@ def our_scores(runs: list[Run]) -> pd.DataFrame:
         "source",
         "frames",
         "hours",
+        "episodes",
+        "capped_episodes",
         "path",
     ]
     rows = []
     for run in select(runs):
         game = reference.paper_name(run.game)
         score, source = run.score()
+        capped, episodes = capped_episodes(run.evaluation if run.role == RESULT else None)
         rows.append(
             {
                 "game": game or run.game,
@@ -71,6 +114,8 @@ def our_scores(runs: list[Run]) -> pd.DataFrame:
                 "source": source,
                 "frames": run.score_frames,  # of the evaluated theta
                 "hours": run.hours,
+                "episodes": episodes,
+                "capped_episodes": capped,
                 "path": str(run.path),
             }
         )
@@ -103,8 +148,10 @@ def budgets_of(table: pd.DataFrame) -> list[str]:
 def table2(runs: list[Run]) -> pd.DataFrame:
     """The paper's 50 rows and five signed columns, the no-op random score, and per budget
     (fewest mean training frames first) ours: mean, spread and count over seeds, the frames
-    behind it, and the share of the paper's ES it reaches."""
+    behind it, the share of the paper's ES it reaches, and its episodes at the frame cap (capped:
+    CAPPED_TEST); and whether each game's HyperNEAT and A2C FF signs are unverified."""
     table = reference.table2().copy()
+    table["sign_unverified"] = table["sign_note"].map(sign_unverified)
     table["random_noop"] = table["game"].map(reference.random_human("noop")["random"])
     used = cell_scores(our_scores(runs))
     for budget in budget_order(used):
@@ -119,8 +166,14 @@ def table2(runs: list[Run]) -> pd.DataFrame:
                 f"{c}_seeds": grouped["score"].count(),
                 f"{c}_frames": grouped["frames"].mean(),
                 f"{c}_from_eval": grouped["role"].agg(lambda r: bool((r == RESULT).all())),
+                f"{c}_episodes": grouped["episodes"].sum(),
+                f"{c}_capped_episodes": grouped["capped_episodes"].sum(),
             }
         )
+        block[f"{c}_capped"] = [
+            is_capped(k, n)
+            for k, n in zip(block[f"{c}_capped_episodes"], block[f"{c}_episodes"], strict=True)
+        ]
         table = table.merge(block, how="left", left_on="game", right_index=True)
         table[f"{c}_share_of_paper_es"] = share_of_paper_es(table, table[c])
         table[f"{c}_share_of_paper_frames"] = table[f"{c}_frames"] / PAPER_FRAMES
@@ -145,8 +198,9 @@ def counted(table: pd.DataFrame, budget: str) -> pd.Series:
 
 def above_random(runs: list[Run], table: pd.DataFrame) -> pd.DataFrame:
     """Per budget and counted game (results only): the evaluation episodes behind the cell, the
-    ABOVE_RANDOM_TEST's p-value, whether it is clearly above random play, and whether its mean
-    beats the paper's ES at 1 billion frames outright."""
+    ABOVE_RANDOM_TEST's p-value, whether it is clearly above random play, whether it is capped
+    (CAPPED_TEST), and whether its mean beats the paper's ES at 1 billion frames outright (never
+    a capped cell's)."""
     by_game = table.set_index("game")
     cells = cell_scores(our_scores(runs))
     results = cells[cells["role"] == RESULT]
@@ -156,6 +210,8 @@ def above_random(runs: list[Run], table: pd.DataFrame) -> pd.DataFrame:
         episodes = np.concatenate(
             [np.asarray(runs_by_path[p].evaluation["scores"], float) for p in group["path"]]
         )
+        capped = int(group["capped_episodes"].sum())
+        is_cut = is_capped(capped, int(group["episodes"].sum()))
         random, paper = by_game.loc[game, "random_noop"], by_game.loc[game, PAPER_ES]
         if np.ptp(episodes) == 0 or len(episodes) < 2:  # no spread: the score decides
             p_value = 0.0 if episodes.mean() > random else 1.0
@@ -170,11 +226,14 @@ def above_random(runs: list[Run], table: pd.DataFrame) -> pd.DataFrame:
                 "random_noop": random,
                 "p_value": p_value,
                 "above_random": p_value < ABOVE_RANDOM_ALPHA,
+                "capped_episodes": capped,
+                "capped": is_cut,
                 "paper_es": paper,
-                "beats_paper_es": bool(episodes.mean() > paper),
+                "beats_paper_es": bool(episodes.mean() > paper) and not is_cut,
             }
         )
     columns = ["budget", "game", "episodes", "mean", "random_noop", "p_value", "above_random"]
+    columns += ["capped_episodes", "capped"]
     return pd.DataFrame(rows, columns=[*columns, "paper_es", "beats_paper_es"])
 
 

@@ -9,6 +9,7 @@ analysis reads), not by es_atari, so these tests hold whatever the training pack
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -398,3 +399,94 @@ def test_the_report_counts_games_above_random_per_budget(report):
     assert "one-sided one-sample t-test" in page
     summary = json.loads((report / "summary.json").read_text())
     assert {r["budget"] for r in summary["above_random"]} == {"local", "survey"}
+
+
+# 8. the sign mark: exactly the games whose signs could not be verified
+
+
+def test_only_unverified_signs_are_marked(report):
+    readme = (ROOT / "analysis" / "reference" / "README.md").read_text()
+    listed = re.search(r"six more\s+games \(([^)]+)\)", readme)
+    assert listed is not None
+    flagged = set(listed.group(1).split(", "))
+    assert flagged == {"Double Dunk", "Enduro", "Fishing Derby", "Ice Hockey", "Pitfall", "Tennis"}
+    rows = md_rows((report / "table2.md").read_text())
+    assert any(r["game"] == "Skiing" for r in rows)  # its sign is certain and fixed
+    marked = {r["game"].removesuffix(" †") for r in rows if r["game"].endswith(" †")}
+    assert marked == flagged
+    tex = (report / "table2.tex").read_text().splitlines()
+    assert any(line.startswith("Skiing &") for line in tex)
+    for game in flagged:
+        assert any(line.startswith(f"{game}$^\\dagger$ &") for line in tex), game
+    # The marks come from the data: Skiing's note records a fixed sign, the six say unverified.
+    data = reference.table2()
+    assert set(data[data["sign_note"].map(tables.sign_unverified)]["game"]) == flagged
+    assert isinstance(data.set_index("game").loc["Skiing", "sign_note"], str)
+
+
+# 9. results whose evaluation episodes ran to the frame cap
+
+
+def test_capped_episodes_from_frames_or_truncated_flags():
+    cap = {"max_frames": 108_000}
+    frames = {"scores": [0.0] * 3, "episode_frames": [108_000, 5_000, 108_000], "protocol": cap}
+    assert tables.capped_episodes(frames) == (2, 3)
+    flags = {"scores": [0.0] * 2, "truncated": [True, False], "protocol": {}}
+    assert tables.capped_episodes(flags) == (1, 2)
+    assert tables.capped_episodes({"scores": [0.0] * 10, "protocol": cap}) == (0, 10)
+    assert tables.capped_episodes(None) == (0, 0)
+    assert tables.is_capped(10, 10) and tables.is_capped(6, 10)
+    assert not tables.is_capped(5, 10) and not tables.is_capped(0, 0)
+
+
+def write_episodes(d: Path, scores: list[float], capped: int, *, flags_only: bool = False) -> None:
+    """Per-episode fields of eval.json, as es_atari.evaluate writes them: the first `capped`
+    episodes ran to the 108,000-frame cap."""
+    evaluation = json.loads((d / "eval.json").read_text())
+    cut = [i < capped for i in range(len(scores))]
+    evaluation |= {"scores": scores, "mean": float(np.mean(scores)), "truncated": cut}
+    if not flags_only:
+        evaluation["episode_frames"] = [108_000 if c else 20_000 for c in cut]
+    (d / "eval.json").write_text(json.dumps(evaluation))
+
+
+def test_a_result_that_ran_to_the_frame_cap_is_marked_and_beats_nothing(tmp_path):
+    paper = reference.table2().set_index("game")["es_ff_1hour"]
+    # Tennis: -1.0 in every episode, each cut by the cap (a stall), above the paper's -4.5;
+    # Boxing: 60.0 above the paper's 49.8, 3 of 10 episodes capped (a minority: not capped);
+    # Solaris: 6 of 10 capped, known from the truncated flags only, above the paper's 2090.
+    runs = tmp_path / "runs"
+    cases = {"Tennis": ([-1.0] * 10, 10), "Boxing": ([60.0] * 10, 3)}
+    cases["Solaris"] = ([3000.0] * 10, 6)
+    for game, (scores, capped) in cases.items():
+        assert np.mean(scores) > paper[game]
+        d = write_run(runs, game, 0, "survey", score=float(np.mean(scores)))
+        write_episodes(d, scores, capped, flags_only=game == "Solaris")
+    out = build(runs, tmp_path / "report")
+    rows = md_rows((out / "table2.md").read_text())
+    cells = {r["game"].removesuffix(" †"): r["ES (ours, survey)"] for r in rows}  # Tennis †
+    assert (cells["Tennis"], cells["Solaris"], cells["Boxing"]) == ("-1.0‡", "3,000.0‡", "60.0")
+    table = pd.read_csv(out / "table2.csv").set_index("game")
+    assert table.loc["Tennis", "ours_survey_capped_episodes"] == 10
+    assert list(table.loc[["Tennis", "Solaris", "Boxing"], "ours_survey_capped"]) == [
+        True,
+        True,
+        False,
+    ]
+    above = pd.read_csv(out / "above_random.csv").set_index("game")
+    assert not above.loc["Tennis", "beats_paper_es"] and above.loc["Tennis", "capped"]
+    assert not above.loc["Solaris", "beats_paper_es"]
+    assert above.loc["Boxing", "beats_paper_es"] and not above.loc["Boxing", "capped"]
+    page = (out / "README.md").read_text()
+    assert "`‡`: capped, more than half of the cell's Table 2 evaluation episodes" in page
+    assert "never as beating the paper's ES" in page
+    beside = md_rows(section(page, "Our scores beside random play and the paper's ES"))
+    assert {r["game"]: r["ES (ours)"] for r in beside}["Tennis"] == "-1.0‡"
+    summary = {
+        r["budget"]: r
+        for r in md_rows(section(page, "Above random play, and beyond the paper's ES"))
+    }
+    assert summary["survey"]["beat the paper's ES (1e9 frames) outright"] == "Boxing"
+    assert summary["survey"]["capped (‡), not counted as beating it"] == "Solaris, Tennis"
+    assert "Tennis$^\\ddagger$" not in (out / "table2.tex").read_text()  # on our cell, not the game
+    assert "-1.0$^\\ddagger$" in (out / "table2.tex").read_text()

@@ -173,3 +173,24 @@ def test_the_runs_list_gives_each_seeds_final_score():
     assert "| 1111.6 ± 1.5 (10) |" in md.splitlines()[2]
     md = table1_report._runs_md([_run([20.0, 60.0, 230.0], None)], Path("."))
     assert "| – |" in md.splitlines()[2]
+
+
+def test_a_level_the_first_logged_point_reaches_is_an_upper_bound():
+    # HalfCheetah's 25% level is -1.35: the first logged generation (1e5) already scores 0.0, so
+    # the curve crossed it somewhere before 1e5; its 50% level (793.55) is crossed at 2e5.
+    curve = ([1e5, 2e5, 3e5], [0.0, 900.0, 1000.0])
+    df = compare({"HalfCheetah": curve}).set_index("pct_trpo_progress")
+    assert df.loc[25, "ours"] == "≤ 1e+05" and df.loc[25, "ours_timesteps"] == 1e5
+    assert df.loc[25, "ours_upper_bound"]
+    assert not df.loc[50, "ours_upper_bound"] and df.loc[50, "ours"] == "2e+05"
+    assert not df.loc[75, "ours_upper_bound"]  # not reached is no bound either
+    interpolated = compare({"HalfCheetah": curve}, interpolate=True).set_index("pct_trpo_progress")
+    assert interpolated.loc[25, "ours"] == "≤ 1e+05"  # nothing before the first point to use
+    md = table1.to_markdown(df.reset_index())
+    row = next(line for line in md.splitlines() if line.startswith("| HalfCheetah | 25% |"))
+    assert row.endswith(f"| ≤ 1e+05 | ≤ {1e5 / 9.05e5:.2f} | ≤ {1e5 / 1.36e5:.2f} |")
+    assert table1.UPPER_BOUND_NOTE in md and "upper bound set by the logging step" in md
+    # A table without such a cell has no such note.
+    later = compare({"HalfCheetah": ([1e5, 2e5], [-10.0, 0.0])})
+    assert not later["ours_upper_bound"].any()
+    assert table1.UPPER_BOUND_NOTE not in table1.to_markdown(later)
