@@ -34,7 +34,7 @@ SEED    ?= 0
 BACKEND ?= pool
 ARGS    ?=
 # Evaluated when used (after `install`): the directory-safe game name, e.g. Q*Bert -> Qbert.
-GAME_SLUG = $(shell GAME="$(GAME)" $(PY) -c 'import os; from es_atari.games import resolve_game as r; print(r(os.environ["GAME"]).slug)' 2>/dev/null || echo unknown-game)
+GAME_SLUG = $(shell GAME="$(GAME)" $(PY) -c 'import os; from es_atari.atari.games import resolve_game as r; print(r(os.environ["GAME"]).slug)' 2>/dev/null || echo unknown-game)
 RUN_DIR ?= runs/$(BUDGET)/$(GAME_SLUG)/seed=$(SEED)
 
 .PHONY: install test lint format reproduce report bench bench-mujoco clean-venv torch-source

@@ -1,7 +1,7 @@
 # es-atari: one ES training run. `python -m es_atari game=Pong budget=smoke seed=0`
 # Every value below and in the groups is documented with its source; the schema is
-# es_atari/config.py (Hydra refuses unknown keys and wrong types), ranges are checked before any
-# work by es_atari.validation.validate.
+# es_atari/core/config.py (Hydra refuses unknown keys and wrong types), ranges are checked before any
+# work by es_atari.core.validation.validate.
 defaults:
   - base_config
   - _self_             # this file's values first, so that the budget presets can override them

@@ -39,7 +39,7 @@ MuJoCo (Table 1), the same loop with another `Kind` (docs/mujoco.md):
     bench_mujoco.py   training's steps/s beside bare env.step (python -m es_atari.bench_mujoco)
 """
 
-from es_atari.threads import default_single_threaded
+from es_atari.core.threads import default_single_threaded
 
 default_single_threaded()  # before numpy loads, in every process that imports the package
 

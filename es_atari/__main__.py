@@ -17,14 +17,14 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from es_atari.config import (
+from es_atari.core.config import (
     ConfigError,
     compose,
     register_configs,
     to_config,
     unreadable_override,
 )
-from es_atari.runlog import RunDirError, is_run_dir
+from es_atari.core.runlog import RunDirError, is_run_dir
 
 register_configs()
 
@@ -43,13 +43,13 @@ _MODES: set[RunMode] = set()
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> None:
-    from es_atari.train import train
+    from es_atari.core.loop import train
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     _MODES.add(HydraConfig.get().mode)
     fresh = not is_run_dir(run_dir)
+    from es_atari.core.rundir import Interrupted, RunDir, TrainingStopped
     from es_atari.evaluate import EvaluationError
-    from es_atari.rundir import Interrupted, RunDir, TrainingStopped
 
     stopping = _stopping_marker()
     if stopping is not None and stopping.exists():
@@ -269,7 +269,7 @@ def _precheck(argv: list[str]) -> None:
             cut = next((k for k, ln in enumerate(lines) if ln.startswith(stop)), None)
             parts += [ln for ln in lines[:cut] if ln not in parts]
         if "env=mujoco" in argv and not {"policy=mlp", "es=mujoco"} <= set(argv):
-            from es_atari.config import MUJOCO_GROUPS
+            from es_atari.core.config import MUJOCO_GROUPS
 
             parts.append(f"a MuJoCo run needs {MUJOCO_GROUPS}")
         print(f"error: {'; '.join(parts).replace(':;', ':')}", file=sys.stderr)

@@ -39,9 +39,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from es_atari import runlog
-from es_atari.config import Config, compose, hydra_value, to_config
-from es_atari.procmem import TreeSampler
+from es_atari.core import runlog
+from es_atari.core.config import Config, compose, hydra_value, to_config
+from es_atari.core.procmem import TreeSampler
 
 # The paper's throughput (Salimans et al. 2017, §4.2): 1 billion frames of one Atari game in
 # about one hour on 720 CPUs.
@@ -58,12 +58,12 @@ class CeilingWorker:
     """The bare emulator with the project's preprocessing, playing random actions."""
 
     def __init__(self, config: Config, ale_id: str) -> None:
-        from es_atari.replica import make_env
+        from es_atari.atari.replica import make_env
 
         self.env, self.noop_max = make_env(config, ale_id), config.env.noop_max
 
     def run(self, task: CeilingTask) -> tuple[int, float]:
-        from es_atari.atari import noop_counts
+        from es_atari.atari.env import noop_counts
 
         env, rng = self.env, np.random.default_rng(task.seed)
         env.reset(int(noop_counts(rng, 1, self.noop_max)[0]))
@@ -80,7 +80,7 @@ class CeilingWorker:
 def measure_ceiling(
     config: Config, ale_id: str, processes: int, seconds: float
 ) -> dict[str, float]:
-    from es_atari.backends import make_backend
+    from es_atari.core.backends import make_backend
 
     factory = functools.partial(CeilingWorker, config, ale_id)
     backend = make_backend("pool", factory, processes)
@@ -96,9 +96,9 @@ def measure_ceiling(
 
 
 def measure_policy(config: Config, ale_id: str, steps: int) -> dict[str, float]:
-    from es_atari.replica import freeze, make_env, make_policy
-    from es_atari.rollout import collect_reference_batch
-    from es_atari.threads import pin_threads
+    from es_atari.atari.replica import freeze, make_env, make_policy
+    from es_atari.atari.rollout import collect_reference_batch
+    from es_atari.core.threads import pin_threads
 
     pin_threads()
     env, pol = make_env(config, ale_id), config.policy
@@ -145,7 +145,7 @@ def measure_policy(config: Config, ale_id: str, steps: int) -> dict[str, float]:
 def measure_training(
     base: tuple[str, ...], workers: int, generations: int, run_root: Path, noise_file: str
 ) -> dict[str, Any]:
-    from es_atari.train import train
+    from es_atari.core.loop import train
 
     cfg = compose(
         [*base, "backend=pool", f"backend.workers={workers}", f"budget.generations={generations}"]
@@ -180,9 +180,9 @@ def measure_training(
 
 def measure_update(config: Config, n_params: int, population: int, reps: int) -> dict[str, Any]:
     """One ES update (strategy.tell) at `population`, on the config's noise table."""
-    from es_atari import strategy
-    from es_atari.config import es_params
-    from es_atari.noise import NoiseTable
+    from es_atari.core import strategy
+    from es_atari.core.config import es_params
+    from es_atari.core.noise import NoiseTable
 
     noise = config.es.noise
     table = NoiseTable.open(noise.cache_dir, noise.size, noise.seed)
@@ -209,7 +209,7 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def worker_count(args: argparse.Namespace) -> int | None:
     """--workers (default: one per core), or None after a one-line error for a bad count."""
-    from es_atari.config import default_workers
+    from es_atari.core.config import default_workers
 
     workers = default_workers() if args.workers is None else args.workers
     for flag, value, least in (("--workers", workers, 1), ("--generations", args.generations, 2)):
@@ -239,9 +239,9 @@ def main(argv: list[str] | None = None) -> int:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from es_atari.config import ConfigError
-    from es_atari.noise import ensure_table, table_path
-    from es_atari.validation import validate
+    from es_atari.core.config import ConfigError
+    from es_atari.core.noise import ensure_table, table_path
+    from es_atari.core.validation import validate
 
     base = ("budget=local", "seed=0", f"game={hydra_value(args.game)}", *args.overrides)
     try:

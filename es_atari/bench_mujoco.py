@@ -1,7 +1,7 @@
 """`make bench-mujoco` / `python -m es_atari.bench_mujoco`: MuJoCo training's steps per second
 beside the bare simulator's, measured in one run on this machine.
 
-  bare      gymnasium's `env.step` with uniform random actions (es_atari/mujoco.py
+  bare      gymnasium's `env.step` with uniform random actions (es_atari/mujoco/env.py
             `bare_step_rate`), in 1 process and in N processes at once, before and after the
             training, so that a machine whose speed drifts during the run shows it;
   training  ES at the `table1` budget's settings (conf/es/mujoco.yaml) on the pool with N
@@ -32,13 +32,13 @@ from typing import Any
 
 import pandas as pd
 
-from es_atari import runlog
 from es_atari.bench import add_run_arguments, worker_count
+from es_atari.core import runlog
 
 
 def _bare_many(task: str, processes: int, seconds: float) -> float:
     """Sum of `processes` simultaneous processes' bare steps/s."""
-    from es_atari.mujoco import bare_step_rate
+    from es_atari.mujoco.env import bare_step_rate
 
     with multiprocessing.get_context("spawn").Pool(processes) as pool:
         rates = pool.starmap(bare_step_rate, [(task, seconds, seed) for seed in range(processes)])
@@ -46,7 +46,7 @@ def _bare_many(task: str, processes: int, seconds: float) -> float:
 
 
 def measure_bare(task: str, processes: int, seconds: float) -> dict[str, float]:
-    from es_atari.mujoco import bare_step_rate
+    from es_atari.mujoco.env import bare_step_rate
 
     return {
         "steps_per_s_1": bare_step_rate(task, seconds, 0),
@@ -55,8 +55,8 @@ def measure_bare(task: str, processes: int, seconds: float) -> dict[str, float]:
 
 
 def measure_training(task: str, workers: int, generations: int, run_root: Path) -> dict[str, Any]:
-    from es_atari.config import compose
-    from es_atari.train import train
+    from es_atari.core.config import compose
+    from es_atari.core.loop import train
 
     cfg = compose(
         [
@@ -123,7 +123,7 @@ def measure_side_by_side(task: str, runs: int, generations: int, run_root: Path)
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--task", default="Hopper", help="one of es_atari/mujoco.py TASKS")
+    parser.add_argument("--task", default="Hopper", help="one of es_atari/mujoco/env.py TASKS")
     add_run_arguments(parser)
     parser.add_argument("--bare-seconds", type=float, default=10.0)
     parser.add_argument("--out", default=None, help="JSON (default: runs/bench/mujoco-<task>.json)")
@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
-    from es_atari.mujoco import TASKS
+    from es_atari.mujoco.env import TASKS
 
     if args.task not in TASKS:
         print(f"error: --task {args.task!r} is invalid; valid: {', '.join(TASKS)}", file=sys.stderr)

@@ -4,8 +4,8 @@ Scores a run's parameters the way Table 2 scores ES (Salimans et al. 2017: the d
 policy "averaged over 10 re-runs with up to 30 random initial no-ops"): theta with no noise,
 `evaluate.episodes` episodes, each started with 1..`evaluate.noop_max` random no-op frames,
 capped at `evaluate.max_frames` emulated frames (108,000, 30 minutes of play), raw unclipped game
-score. No-op counts come from the evaluation's own random stream (es_atari/streams.py) and are
-recorded per episode. The episodes are dealt to a backend's workers (es_atari/backends/) like
+score. No-op counts come from the evaluation's own random stream (es_atari/core/streams.py) and are
+recorded per episode. The episodes are dealt to a backend's workers (es_atari/core/backends/) like
 training's. Evaluation frames are counted there, apart from training frames. (A MuJoCo run is
 evaluated as `_evaluate_mujoco` says: theta, noise-free, normalised by the observation
 statistics that go with it, `evaluate.episodes` episodes; no no-ops or video.)
@@ -28,8 +28,8 @@ Where the result goes:
                  evaluate.video=true, episode0.gif/.mp4. evaluate.out=DIR puts them in DIR
                  instead (inside the run directory only if DIR says so)
 
-Videos: the first episode's first `evaluate.video_max_steps` agent steps (es_atari/video.py).
-Which theta and where its result goes: es_atari/snapshot.py.
+Videos: the first episode's first `evaluate.video_max_steps` agent steps (es_atari/core/video.py).
+Which theta and where its result goes: es_atari/core/snapshot.py.
 """
 
 from __future__ import annotations
@@ -45,9 +45,9 @@ from typing import Any
 
 import numpy as np
 
-from es_atari import runlog
-from es_atari.progress import evaluation_line
-from es_atari.snapshot import (
+from es_atari.core import runlog
+from es_atari.core.progress import evaluation_line
+from es_atari.core.snapshot import (
     CHECKPOINT_EVAL_FILE,
     CHECKPOINT_VIDEO,
     EvaluationError,
@@ -57,7 +57,7 @@ from es_atari.snapshot import (
     output_dir,
     select_theta,
 )
-from es_atari.video import ScoredScreens, write_videos
+from es_atari.core.video import ScoredScreens, write_videos
 
 log = logging.getLogger("es_atari")
 
@@ -79,7 +79,7 @@ class EvaluationWorker:
     def __init__(
         self, config: Any, ale_id: str, run_dir: str, theta_path: str | None = None
     ) -> None:
-        from es_atari.replica import make_eval_env, run_policy
+        from es_atari.atari.replica import make_eval_env, run_policy
 
         self.config = config
         self.env = make_eval_env(config, ale_id)
@@ -87,13 +87,13 @@ class EvaluationWorker:
         self.theta = load_theta(Path(theta_path or Path(run_dir) / runlog.FINAL_THETA_FILE))
 
     def theta_sha256(self) -> str:
-        from es_atari.strategy import sha256_of
+        from es_atari.core.strategy import sha256_of
 
         return sha256_of(self.theta)
 
     def run(self, task: EvaluationTask) -> dict[str, Any]:
-        from es_atari.replica import freeze
-        from es_atari.rollout import run_episode
+        from es_atari.atari.replica import freeze
+        from es_atari.atari.rollout import run_episode
 
         screens = ScoredScreens(self.env) if task.video_path else None
         frozen = freeze(self.policy, self.theta, self.config)
@@ -119,7 +119,7 @@ def _split_overrides(
     overrides: list[str] | tuple[str, ...],
 ) -> tuple[list[str], dict[str, str]]:
     """The protocol's overrides (for the run's config) and the selection keys, checked."""
-    from es_atari.config import EvaluateConfig
+    from es_atari.core.config import EvaluateConfig
 
     keys = [*EvaluateConfig.__dataclass_fields__, *SELECT_KEYS]
     protocol, select = [], {}
@@ -145,8 +145,8 @@ def _split_overrides(
 def _load_config(run_dir: Path, overrides: list[str]) -> Any:
     from omegaconf.errors import OmegaConfBaseException
 
-    from es_atari.config import ConfigError, load_run_config
-    from es_atari.validation import validate_evaluation
+    from es_atari.core.config import ConfigError, load_run_config
+    from es_atari.core.validation import validate_evaluation
 
     try:
         config = load_run_config(run_dir, overrides)
@@ -159,10 +159,10 @@ def _load_config(run_dir: Path, overrides: list[str]) -> Any:
 def evaluate_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> dict[str, Any]:
     """Evaluate `run_dir`'s final theta (eval.json) or one of its checkpoints (outside the run
     directory by default); the report's `path` says where it was written."""
-    from es_atari.atari import noop_counts
-    from es_atari.config import kind
-    from es_atari.games import resolve_game
-    from es_atari.streams import Stream, generator
+    from es_atari.atari.env import noop_counts
+    from es_atari.atari.games import resolve_game
+    from es_atari.core.config import kind
+    from es_atari.core.streams import Stream, generator
 
     run_dir = Path(run_dir)
     if not (run_dir / runlog.CONFIG_DIR / "config.yaml").exists():
@@ -219,10 +219,10 @@ def evaluate_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> 
 
 
 def _evaluate_mujoco(config: Any, run_dir: Path, theta: Theta, result: Path) -> dict[str, Any]:
-    """A MuJoCo run's evaluation (es_atari/mujoco_replica.py): theta, no noise, normalised by
+    """A MuJoCo run's evaluation (es_atari/mujoco/replica.py): theta, no noise, normalised by
     the statistics that go with it (obstat_final.json, or the checkpoint's), `evaluate.episodes`
     episodes to the env's step limit, each from an env seed of the evaluation's own stream."""
-    from es_atari import mujoco_replica
+    from es_atari.mujoco import replica as mujoco_replica
 
     if theta.generation is None:
         if not (run_dir / runlog.OBSTAT_FILE).exists():
@@ -255,8 +255,8 @@ def _play(
 ) -> tuple[list[dict[str, Any]], str, float]:
     """Every task's result (in task order), theta's sha256 and the seconds it took, a progress
     line after each wave of one episode per worker."""
-    from es_atari.backends import make_backend
-    from es_atari.config import default_workers
+    from es_atari.core.backends import make_backend
+    from es_atari.core.config import default_workers
 
     ev = config.evaluate
     workers = min(ev.workers or default_workers(), ev.episodes)

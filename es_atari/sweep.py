@@ -36,9 +36,9 @@ from hydra.core.override_parser.types import Override, OverrideType
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from es_atari import config, runlog
-from es_atari.config import override_parser, unreadable_override
-from es_atari.progress import Budget, duration, remaining
+from es_atari.core import config, runlog
+from es_atari.core.config import override_parser, unreadable_override
+from es_atari.core.progress import Budget, duration, remaining
 
 STALE_AFTER_S = 3600.0
 

@@ -32,7 +32,7 @@ from pathlib import Path
 from analysis.runs import load_runs
 from analysis.table1_report import MUJOCO
 from analysis.tables import above_random, ours_column, table2
-from es_atari import runlog
+from es_atari.core import runlog
 
 ROOT = Path(__file__).resolve().parents[1]
 LOGS = (

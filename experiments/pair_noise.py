@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from es_atari import checkpoint, runlog
-from es_atari.atari import noop_counts
-from es_atari.replica import Task
+from es_atari.atari.env import noop_counts
+from es_atari.atari.replica import Task
+from es_atari.core import checkpoint, runlog
 
 SETTINGS = ("shared", "independent")
 REPEATS = 2
@@ -73,10 +73,10 @@ def summarise(returns: np.ndarray) -> dict[str, Any]:
 
 
 def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int) -> dict[str, Any]:
-    from es_atari.backends import make_backend
-    from es_atari.config import load_run_config
-    from es_atari.games import resolve_game
-    from es_atari.replica import Replica, ReplicaSpec, make_policy
+    from es_atari.atari.games import resolve_game
+    from es_atari.atari.replica import Replica, ReplicaSpec, make_policy
+    from es_atari.core.backends import make_backend
+    from es_atari.core.config import load_run_config
 
     if not (run_dir / runlog.CONFIG_DIR / "config.yaml").exists():
         raise PairNoiseError(f"{run_dir} is not a run directory (no .hydra/config.yaml)")
@@ -125,7 +125,7 @@ def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int
 
 
 def main(argv: list[str] | None = None) -> int:
-    from es_atari.config import default_workers
+    from es_atari.core.config import default_workers
 
     parser = argparse.ArgumentParser(prog="python -m experiments.pair_noise", description=__doc__)
     parser.add_argument("run_dir", type=Path)

@@ -17,7 +17,7 @@ Measured, on this machine:
     thread, of the actors and of Ray's daemons, and the bytes per worker the backend counts;
   * `ray.wait` on N pending calls and one finished one, as the backend's map waits on every
     call in flight (one per actor) for each task: its cost per call in flight;
-  * the update: es_atari/strategy.py's `tell` for the A3C FF network (Pong: 1,005,670 float32
+  * the update: es_atari/core/strategy.py's `tell` for the A3C FF network (Pong: 1,005,670 float32
     parameters) on the paper-size noise table (250M values), at population 40 and at the
     paper's 5,000, in this process with numpy.
 Projected (the last table): per-generation wall time, throughput and the 1-billion-frame budget
@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from es_atari.threads import THREAD_ENV
+from es_atari.core.threads import THREAD_ENV
 
 ISOLATED_MARK = "ES_ATARI_RAY_SCALING_NS"  # set for the re-executed copy inside the namespace
 WRAPPER = (
@@ -80,7 +80,7 @@ def spin(seconds: float) -> None:
 
 class StandIn:
     """A replica without the game: its answers have the shapes (and pickled sizes) of
-    es_atari/replica.py's, its cost per task is `work_s` of CPU."""
+    es_atari/atari/replica.py's, its cost per task is `work_s` of CPU."""
 
     def __init__(self, work_s: float = 0.0) -> None:
         self.work_s = work_s
@@ -90,8 +90,8 @@ class StandIn:
         return work_s
 
     def run(self, task: Any) -> Any:
-        from es_atari.replica import Result
-        from es_atari.rollout import Episode
+        from es_atari.atari.replica import Result
+        from es_atari.atari.rollout import Episode
 
         start = time.perf_counter()
         spin(self.work_s)
@@ -100,7 +100,7 @@ class StandIn:
         return Result(task, episode, time.perf_counter() - start)
 
     def tell(self, generation: int, indices: np.ndarray, returns: np.ndarray) -> Any:
-        from es_atari.strategy import TellInfo
+        from es_atari.core.strategy import TellInfo
 
         digest = hashlib.sha256(np.ascontiguousarray(returns).tobytes()).hexdigest()
         return TellInfo(generation, digest, 30.4, 0.01, 47.0)  # sizes as a real update's
@@ -112,8 +112,8 @@ class StandIn:
 def measure_update(populations: list[int], reps: int) -> list[dict[str, Any]]:
     """strategy.tell at each population on the paper's table, and its weighted noise sum
     alone; medians of `reps` after one untimed call (scipy's import, first touches)."""
-    from es_atari import strategy
-    from es_atari.noise import NoiseTable, ensure_table
+    from es_atari.core import strategy
+    from es_atari.core.noise import NoiseTable, ensure_table
 
     cache = os.environ.get("ES_ATARI_CACHE", "~/.cache/es_atari")
     ensure_table(cache, NOISE_SIZE, NOISE_SEED)  # builds it once (7 s) if this machine lacks it
@@ -192,8 +192,8 @@ def actor_memory() -> tuple[float, float]:
 def generation_tasks(
     generation: int, population: int, evals: int, rng: np.random.Generator
 ) -> tuple[list[Any], np.ndarray, np.ndarray]:
-    """A generation's tasks and its tell arguments, as es_atari/atari_train.py builds them."""
-    from es_atari.replica import EVAL_MEMBER, Task
+    """A generation's tasks and its tell arguments, as es_atari/atari/kind.py builds them."""
+    from es_atari.atari.replica import EVAL_MEMBER, Task
 
     indices = rng.integers(0, NOISE_SIZE - DIM + 1, size=population // 2, dtype=np.int64)
     noops = rng.integers(0, 31, size=population + evals)
@@ -310,7 +310,7 @@ def measure_driver(
     import psutil
     import ray
 
-    from es_atari.backends import make_backend
+    from es_atari.core.backends import make_backend
 
     most = max(actor_counts)
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from omegaconf import DictConfig
 
-from es_atari.config import compose
+from es_atari.core.config import compose
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,7 +34,7 @@ def python_m(*args: str, timeout: float = 300, cwd: Path = ROOT) -> subprocess.C
 
 def pool_worker_pids(driver_pid: int) -> list[int]:
     """The pids of a driver's pool workers: the children of its fork server
-    (es_atari/backends/pool.py), oldest first."""
+    (es_atari/core/backends/pool.py), oldest first."""
     import psutil
 
     workers = []

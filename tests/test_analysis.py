@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from analysis import reference, tables
 from analysis.runs import load_runs
-from es_atari import runlog
+from es_atari.core import runlog
 
 from .conftest import ROOT, make_config, python_m
 
@@ -27,7 +27,7 @@ def fake_run(
     eval_json: float | None,
     table2: bool = True,
 ) -> Path:
-    """A run directory written with es_atari.runlog, as training writes it."""
+    """A run directory written with es_atari.core.runlog, as training writes it."""
     d = root / budget / game.replace(" ", "") / f"seed={seed}"
     cfg = make_config(f"game={game}", f"seed={seed}", f"budget={budget}")
     runlog.write_text(d / ".hydra" / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))

@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from es_atari.atari import AtariEnv, Preprocessing
+from es_atari.atari.env import AtariEnv, Preprocessing
 
 
 class HandRolled:

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from es_atari import runlog
-from es_atari.train import train
+from es_atari.core import runlog
+from es_atari.core.loop import train
 from experiments import collect
 from tests.conftest import ROOT, make_config
 

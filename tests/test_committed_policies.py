@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from es_atari import runlog
-from es_atari.strategy import sha256_of
+from es_atari.core import runlog
+from es_atari.core.strategy import sha256_of
 from tests.conftest import ROOT, python_m
 
 RESULTS = ROOT / "runs" / "results"

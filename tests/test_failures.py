@@ -15,12 +15,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from es_atari import checkpoint, runlog, strategy
-from es_atari.backends import WorkerError, make_backend
-from es_atari.config import kind, load_run_config
-from es_atari.rundir import TrainingStopped
-from es_atari.runlog import logged_generations
-from es_atari.train import train
+from es_atari.core import checkpoint, runlog, strategy
+from es_atari.core.backends import WorkerError, make_backend
+from es_atari.core.config import kind, load_run_config
+from es_atari.core.loop import train
+from es_atari.core.rundir import TrainingStopped
+from es_atari.core.runlog import logged_generations
 
 from . import test_resume
 from .conftest import ROOT, make_config, pool_worker_pids
@@ -167,8 +167,8 @@ strategy_adam_step = strategy.adam_step
 
 @pytest.mark.parametrize("where", ["update", "return"])
 def test_non_finite_numbers_stop_the_run_before_they_are_checkpointed(tmp_path, monkeypatch, where):
-    from es_atari import replica
-    from es_atari.rollout import run_episode
+    from es_atari.atari import replica
+    from es_atari.atari.rollout import run_episode
 
     d = tmp_path / "run"
     train(make_config(*BASE, "backend=serial", "budget.generations=1"), d)

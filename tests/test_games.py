@@ -1,6 +1,6 @@
 import pytest
 
-from es_atari.games import UnknownGameError, all_games, resolve_game
+from es_atari.atari.games import UnknownGameError, all_games, resolve_game
 
 
 def test_fifty_games_with_ale_ids():

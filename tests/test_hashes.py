@@ -11,8 +11,8 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from es_atari import runlog
-from es_atari.train import train
+from es_atari.core import runlog
+from es_atari.core.loop import train
 
 from .conftest import make_config
 

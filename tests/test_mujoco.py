@@ -8,8 +8,8 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
-from es_atari.mlp import MLP, MLPSpec, bin_values, layout, num_params, parse_ac_bins
-from es_atari.obstat import ObNorm, ObStat, merge
+from es_atari.mujoco.obstat import ObNorm, ObStat, merge
+from es_atari.mujoco.policy import MLP, MLPSpec, bin_values, layout, num_params, parse_ac_bins
 
 # --- action bins -------------------------------------------------------------------------------
 
@@ -225,7 +225,7 @@ def test_observations_are_clipped_at_five_standard_deviations():
 @pytest.fixture(scope="module")
 def hopper():
     pytest.importorskip("mujoco")
-    from es_atari.mujoco import make_env
+    from es_atari.mujoco.env import make_env
 
     env = make_env("Hopper")
     yield env
@@ -233,7 +233,7 @@ def hopper():
 
 
 def test_hopper_env_and_policy_sizes(hopper):
-    from es_atari.mujoco import make_policy
+    from es_atari.mujoco.env import make_policy
 
     assert (hopper.ob_dim, hopper.ac_dim, hopper.max_episode_steps) == (11, 3, 1000)
     policy = make_policy(hopper)
@@ -245,7 +245,7 @@ def test_hopper_env_and_policy_sizes(hopper):
 
 
 def test_short_rollout_is_deterministic_given_seeds(hopper):
-    from es_atari.mujoco import make_policy, run_episode
+    from es_atari.mujoco.env import make_policy, run_episode
 
     policy = make_policy(hopper)
     theta = policy.init(0)
@@ -264,7 +264,7 @@ def test_short_rollout_is_deterministic_given_seeds(hopper):
 
 
 def test_timesteps_are_counted_exactly_and_the_cap_holds(hopper):
-    from es_atari.mujoco import make_policy, run_episode
+    from es_atari.mujoco.env import make_policy, run_episode
 
     policy = make_policy(hopper)
     theta = policy.init(1)
@@ -288,7 +288,7 @@ def test_timesteps_are_counted_exactly_and_the_cap_holds(hopper):
 def test_all_six_tasks_build(tmp_path, monkeypatch):
     pytest.importorskip("mujoco")
     monkeypatch.chdir(tmp_path)  # HalfCheetah's settotalmass warning goes to ./MUJOCO_LOG.TXT
-    from es_atari.mujoco import TASKS, make_env, make_policy
+    from es_atari.mujoco.env import TASKS, make_env, make_policy
 
     sizes = {}
     for name in TASKS:
@@ -317,6 +317,6 @@ def test_the_mujoco_benchmark_refuses_an_unknown_task_in_one_line(tmp_path):
 
 
 def test_bare_step_rate_times_random_actions():
-    from es_atari.mujoco import bare_step_rate
+    from es_atari.mujoco.env import bare_step_rate
 
     assert bare_step_rate("InvertedPendulum", seconds=0.2) > 100

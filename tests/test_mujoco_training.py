@@ -11,13 +11,13 @@ import pandas as pd
 import pytest
 from omegaconf import OmegaConf
 
-from es_atari import checkpoint, runlog
-from es_atari.checkpoint import DriverState
-from es_atari.config import ConfigError, to_config
-from es_atari.mujoco_replica import EVAL_MEMBER, Episode, MujocoResult
-from es_atari.obstat import ObStat
-from es_atari.train import train
-from es_atari.validation import validate
+from es_atari.core import checkpoint, runlog
+from es_atari.core.checkpoint import DriverState
+from es_atari.core.config import ConfigError, to_config
+from es_atari.core.loop import train
+from es_atari.core.validation import validate
+from es_atari.mujoco.obstat import ObStat
+from es_atari.mujoco.replica import EVAL_MEMBER, Episode, MujocoResult
 
 from .conftest import make_config, python_m
 
@@ -135,7 +135,7 @@ class FakeBackend:
 
 
 def test_batch_grows_by_whole_waves_until_both_minimums_and_merges_in_task_order():
-    from es_atari.mujoco_train import play
+    from es_atari.mujoco.kind import play
 
     config = to_config(
         make_config(
@@ -163,7 +163,7 @@ def test_batch_grows_by_whole_waves_until_both_minimums_and_merges_in_task_order
 
 
 def test_batch_stops_at_the_population_cap():
-    from es_atari.mujoco_train import play
+    from es_atari.mujoco.kind import play
 
     config = to_config(make_config(*SMOKE, "es.wave_episodes=4", "es.timesteps_per_batch=10000"))
     backend = FakeBackend()

@@ -6,7 +6,7 @@ import multiprocessing as mp
 import numpy as np
 import pytest
 
-from es_atari.noise import (
+from es_atari.core.noise import (
     NoiseTable,
     NoiseTableError,
     build_values,
@@ -80,9 +80,9 @@ def test_the_checksum_is_of_the_values_drawn_and_a_damaged_table_is_refused(tmp_
 
 
 def test_training_refuses_a_damaged_table_in_one_line_before_any_episode(tmp_path):
-    from es_atari import runlog
-    from es_atari.rundir import TrainingStopped
-    from es_atari.train import train
+    from es_atari.core import runlog
+    from es_atari.core.loop import train
+    from es_atari.core.rundir import TrainingStopped
 
     from .conftest import make_config
 

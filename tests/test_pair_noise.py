@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from es_atari.train import train
+from es_atari.core.loop import train
 from experiments import pair_noise
 
 from .conftest import make_config

@@ -5,9 +5,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from es_atari.atari import AtariEnv, Preprocessing
-from es_atari.policy import AtariPolicy
-from es_atari.rollout import collect_reference_batch
+from es_atari.atari.env import AtariEnv, Preprocessing
+from es_atari.atari.policy import AtariPolicy
+from es_atari.atari.rollout import collect_reference_batch
 
 
 @pytest.fixture(scope="module")

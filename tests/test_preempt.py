@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from es_atari import checkpoint, rundir, runlog
-from es_atari.runlog import logged_generations
+from es_atari.core import checkpoint, rundir, runlog
+from es_atari.core.runlog import logged_generations
 
 from .conftest import ROOT
 from .test_resume import command, run_cli, shas

@@ -64,7 +64,7 @@ def shas(run_dir: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory) -> Path:
-    from es_atari.train import train
+    from es_atari.core.loop import train
 
     d = tmp_path_factory.mktemp("serial") / "run"
     return train(make_config(*SMOKE, "backend=serial", f"budget.generations={GENERATIONS}"), d)
@@ -85,8 +85,8 @@ def serial(tmp_path_factory) -> Path:
 def test_ray_settings_are_checked_in_one_line(override, needle):
     from omegaconf import OmegaConf
 
-    from es_atari.config import ConfigError
-    from es_atari.validation import validate
+    from es_atari.core.config import ConfigError
+    from es_atari.core.validation import validate
 
     with pytest.raises(ConfigError) as e:
         validate(OmegaConf.to_object(make_config("backend=ray", override)))
@@ -139,7 +139,7 @@ def test_an_actor_killed_mid_generation_costs_nothing(tmp_path, serial):
 @needs_cluster
 @pytest.mark.slow
 def test_a_mujoco_run_on_the_cluster_matches_serial(tmp_path):
-    from es_atari.train import train
+    from es_atari.core.loop import train
 
     reference = train(make_config(*MUJOCO_SMOKE, "backend=serial"), tmp_path / "serial")
     d = tmp_path / "run"
@@ -205,9 +205,9 @@ def _scenario(name: str, run_dir: Path, address: str, report: dict) -> None:
 
     import ray
 
-    from es_atari.backends import WorkerError, make_backend
-    from es_atari.noise import verify_table
-    from es_atari.train import train
+    from es_atari.core.backends import WorkerError, make_backend
+    from es_atari.core.loop import train
+    from es_atari.core.noise import verify_table
 
     from .workers import Counter
 
@@ -221,7 +221,7 @@ def _scenario(name: str, run_dir: Path, address: str, report: dict) -> None:
         f"budget.generations={GENERATIONS}",
     )
     if name == "train":
-        from es_atari.rundir import TrainingStopped
+        from es_atari.core.rundir import TrainingStopped
 
         too_many = make_config(
             *SMOKE, "backend=ray", f"backend.address={address}", "backend.actors=3"

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 import yaml
 
-from es_atari import checkpoint, runlog
-from es_atari.runlog import logged_generations
-from es_atari.strategy import sha256_of
+from es_atari.core import checkpoint, runlog
+from es_atari.core.runlog import logged_generations
+from es_atari.core.strategy import sha256_of
 from experiments.policies import restore
 from tests.conftest import ROOT
 

@@ -17,8 +17,8 @@ import pandas as pd
 import psutil
 import pytest
 
-from es_atari import checkpoint, runlog
-from es_atari.runlog import logged_generations
+from es_atari.core import checkpoint, runlog
+from es_atari.core.runlog import logged_generations
 
 from .conftest import ROOT, make_config, pool_worker_pids, python_m
 
@@ -285,8 +285,8 @@ def test_unwritable_run_directory_is_reported_before_training(tmp_path):
 
 
 def test_full_disk_is_reported_before_training(tmp_path, monkeypatch):
-    from es_atari import rundir
-    from es_atari.train import train
+    from es_atari.core import rundir
+    from es_atari.core.loop import train
 
     monkeypatch.setattr(
         rundir.shutil, "disk_usage", lambda _: type("Usage", (), {"free": 1 << 20})()
@@ -299,9 +299,9 @@ def test_full_disk_is_reported_before_training(tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_evaluation_protocol(tmp_path):
     """No-ops within 1..30, the frame cap respected, raw scores: replayed episode by episode."""
+    from es_atari.atari.replica import make_eval_env, run_policy
+    from es_atari.atari.rollout import run_episode
     from es_atari.evaluate import evaluate_run
-    from es_atari.replica import make_eval_env, run_policy
-    from es_atari.rollout import run_episode
 
     d = tmp_path / "run"
     out = run_cli(d, "game=SpaceInvaders", "budget.generations=1")

@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from es_atari import runlog
+from es_atari.core import runlog
 
 
 def row(generation: int) -> dict:
@@ -81,7 +81,7 @@ def test_a_refused_run_leaves_no_directory_it_created(tmp_path):
 def test_the_command_that_continues_a_sweep_job_runs_that_job_alone(tmp_path):
     from omegaconf import OmegaConf
 
-    from es_atari.rundir import RunDir
+    from es_atari.core.rundir import RunDir
 
     (tmp_path / ".hydra").mkdir()
     overrides = ["game=Assault", "seed=0", "+sweep=all_games", "budget=survey"]
@@ -106,7 +106,7 @@ def test_the_command_that_continues_a_run_survives_the_shell_and_hydras_parser(t
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from omegaconf import OmegaConf
 
-    from es_atari.rundir import RunDir
+    from es_atari.core.rundir import RunDir
 
     run_dir = tmp_path / "Q*Bert" / name
     (run_dir / ".hydra").mkdir(parents=True)
@@ -132,7 +132,7 @@ def test_a_stopped_run_without_a_checkpoint_is_not_offered_a_command_that_is_ref
 
     from omegaconf import OmegaConf
 
-    from es_atari.rundir import RunDir
+    from es_atari.core.rundir import RunDir
     from tests.conftest import ROOT
 
     (tmp_path / ".hydra").mkdir()

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from es_atari import strategy
-from es_atari.strategy import EpisodeCapParams, ESParams
+from es_atari.core import strategy
+from es_atari.core.strategy import EpisodeCapParams, ESParams
 
 
 class ArrayNoise:

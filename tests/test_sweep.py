@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from es_atari import sweep
-from es_atari.games import all_games, resolve_game
+from es_atari.atari.games import all_games, resolve_game
 from es_atari.sweep import job_state, jobs
 
 from .conftest import ROOT, python_m

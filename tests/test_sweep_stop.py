@@ -14,9 +14,9 @@ import time
 
 import pytest
 
-from es_atari import checkpoint, runlog
 from es_atari.__main__ import STOPPING_FILE
-from es_atari.runlog import logged_generations
+from es_atari.core import checkpoint, runlog
+from es_atari.core.runlog import logged_generations
 
 from .conftest import ROOT
 

@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 from omegaconf import OmegaConf
 
-from es_atari import checkpoint, runlog
-from es_atari.atari_train import generation_tasks
-from es_atari.train import train
+from es_atari.atari.kind import generation_tasks
+from es_atari.core import checkpoint, runlog
+from es_atari.core.loop import train
 
 from .conftest import ROOT, make_config, python_m
 
@@ -80,7 +80,7 @@ def test_schema_documented():
 def test_every_budget_composes_and_validates():
     from omegaconf import OmegaConf
 
-    from es_atari.validation import validate
+    from es_atari.core.validation import validate
 
     for budget in ("smoke", "local", "paper"):
         cfg = make_config(f"budget={budget}")
@@ -106,7 +106,7 @@ def cli(*args, cwd=ROOT):
         ("es.pair_starts=both", "valid: independent, shared"),
         (
             "budget=foo",
-            "Available options in 'budget': local; mujoco_smoke; paper; smoke; survey; table1",
+            "Available options in 'budget': humanoid; local; mujoco_smoke; paper; smoke; survey; table1",
         ),
         ("es.sigmaa=1", "Key 'sigmaa' not in 'ESConfig'"),
         ("es.sigma=abc", "'abc' of type 'str' could not be converted to Float"),

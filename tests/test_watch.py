@@ -13,9 +13,10 @@ import cv2
 import pandas as pd
 import pytest
 
-from es_atari import checkpoint, progress, runlog, sweep
+from es_atari import sweep
+from es_atari.core import checkpoint, progress, runlog
+from es_atari.core.runlog import logged_generations
 from es_atari.evaluate import CHECKPOINT_EVAL_FILE, EvaluationError, evaluate_run
-from es_atari.runlog import logged_generations
 
 from .conftest import ROOT, python_m
 from .test_resume import command

@@ -1,8 +1,8 @@
 # Atari preprocessing of Mnih et al. 2015/2016, as the paper says it uses ("the same
 # preprocessing ... used by Mnih et al. [2016]", §4.2); Mnih et al. 2015, Methods,
-# "Preprocessing"; see es_atari/atari.py.
+# "Preprocessing"; see es_atari/atari/env.py.
 defaults:
-  - /schema/env/atari@_here_  # the schema: es_atari/config.py
+  - /schema/env/atari@_here_  # the schema: es_atari/core/config.py
   - _self_
 frame_skip: 4                    # action repeat 4, rewards summed, max of the last two frames
 noop_max: 30                     # 1..30 random no-op frames at reset (Mnih et al. 2015)

@@ -1,17 +1,17 @@
 # ES for the MuJoCo tasks. Paper §4.1 (arXiv:1703.03864): the same hyperparameters for all MuJoCo
 # tasks, but it prints none; these are the reference code's, from
 # openai/evolution-strategies-starter configurations/humanoid.json (HJ below), es_distributed/es.py
-# (ES) and es_distributed/optimizers.py (OPT). The same ES core as Atari (es_atari/strategy.py):
+# (ES) and es_distributed/optimizers.py (OPT). The same ES core as Atari (es_atari/core/strategy.py):
 # centered ranks, antithetic pairs (ES run_worker), Adam on -g + l2 * theta.
 defaults:
-  - /schema/es/mujoco@_here_  # the schema: es_atari/config.py MujocoESConfig
+  - /schema/es/mujoco@_here_  # the schema: es_atari/core/config.py MujocoESConfig
   - _self_
 # The batch. ES run_master ends a batch once BOTH at least episodes_per_batch training episodes
 # and timesteps_per_batch training timesteps of this generation have arrived, whichever worker
 # sent them. Here tasks are dealt in waves of wave_episodes (whole antithetic pairs, member order)
 # and a new wave starts only while either minimum is unmet after the waves before it, so a batch
 # is a function of the config and the returns, never of the worker count or of timing
-# (es_atari/mujoco_train.py). Every wave's episodes go into the update.
+# (es_atari/mujoco/kind.py). Every wave's episodes go into the update.
 episodes_per_batch: 100      # HJ has 10000, which cannot be what Table 1 used: HalfCheetah and
                              # Swimmer episodes always last 1000 steps, so one batch would be 1e7
                              # timesteps, yet Table 3 has ES reaching levels after 1.36e5
@@ -43,7 +43,7 @@ rank_ties: ordinal           # ES compute_ranks uses argsort (ties get distinct 
                              # config's choice) would almost never differ
 calc_obstat_prob: 0.01       # HJ config.calc_obstat_prob: share of training rollouts whose
                              # observations update the running mean / std (drawn per rollout from
-                             # its seeded stream, es_atari/streams.py ROLLOUT)
+                             # its seeded stream, es_atari/core/streams.py ROLLOUT)
 eval_episodes: 2             # unperturbed-theta episodes (no action noise) per generation, for
                              # eval_return_mean, the learning curve behind Table 1. HJ has
                              # eval_prob 0.003 of worker tasks, a random count; a fixed count

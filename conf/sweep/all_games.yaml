@@ -1,5 +1,5 @@
 # @package _global_
-# All 50 games of the paper's Table 2 (their ALE ids: es_atari/data/games.csv, provenance in
+# All 50 games of the paper's Table 2 (their ALE ids: es_atari/atari/data/games.csv, provenance in
 # analysis/reference/README.md), 3 seeds each, at the selected budget (default: local).
 #   python -m es_atari +sweep=all_games                     # 150 jobs, one after another
 #   python -m es_atari +sweep=all_games budget=smoke        # a quick pass over every game

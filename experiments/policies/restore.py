@@ -39,10 +39,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from es_atari import runlog
-from es_atari.checkpoint import config_differences
-from es_atari.rundir import preempt_signals
-from es_atari.strategy import sha256_of
+from es_atari.core import runlog
+from es_atari.core.checkpoint import config_differences
+from es_atari.core.rundir import preempt_signals
+from es_atari.core.strategy import sha256_of
 
 ROOT = Path(__file__).resolve().parents[2]
 # What a run computes, as opposed to how long it took or how many workers it had: these columns
@@ -121,7 +121,7 @@ def training_overrides(committed: Path, work_dir: Path) -> list[str]:
     """The command-line overrides that train the committed run again, checked against its config."""
     from omegaconf import OmegaConf
 
-    from es_atari.config import compose
+    from es_atari.core.config import compose
 
     saved = last_config(committed)
     overrides = [

@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from es_atari import runlog
-from es_atari.config import migrate_saved_config
-from es_atari.strategy import AdamState, ESState
+from es_atari.core import runlog
+from es_atari.core.config import migrate_saved_config
+from es_atari.core.strategy import AdamState, ESState
 
 log = logging.getLogger("es_atari")
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from es_atari.backends import remote_method
-from es_atari.threads import pin_threads
+from es_atari.core.backends import remote_method
+from es_atari.core.threads import pin_threads
 
 
 class SerialBackend:

@@ -1,7 +1,7 @@
 """How far a run (or an evaluation, or a sweep) has got, and when it will be done.
 
 A run's budget is met at `budget.frames` training frames or, when `budget.generations` is set, at
-that many generations, whichever comes first (es_atari/rundir.py `budget_met`). The share done is
+that many generations, whichever comes first (es_atari/core/rundir.py `budget_met`). The share done is
 the larger of the two shares, and the time left is extrapolated from what was measured: the
 training frames per second of the run so far for a frame budget, its seconds per generation for
 a generation budget (a generation's frames vary with the episode cap, its time less so).

@@ -1,7 +1,7 @@
 """The run directory's lifecycle: new, resumed or refused; its checks, status and signals.
 
 A run directory that already holds a run is resumed, never overwritten: from its newest valid
-checkpoint, if its result-changing config is the same (es_atari/checkpoint.py), and a finished
+checkpoint, if its result-changing config is the same (es_atari/core/checkpoint.py), and a finished
 run is not retrained. Before any training it is checked for writability and free disk space.
 status.json always says how training ended (running, interrupted, failed or finished), so a
 reader (the analysis, a sweep) never sees a dead run as running. SIGINT and SIGTERM ask for a
@@ -10,7 +10,7 @@ signal a scheduler sends before it kills a job (submitit's default for Slurm's t
 preemption; $SUBMITIT_PREEMPT_SIGNAL names another): the run stops with a checkpoint, and a
 handler that was there before (submitit's, which requeues the job) is called after it.
 
-What the files hold is es_atari/runlog.py; this module decides when they are written.
+What the files hold is es_atari/core/runlog.py; this module decides when they are written.
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from es_atari import checkpoint, runlog
-from es_atari.config import Config, hydra_value, migrate_saved_config
+from es_atari.core import checkpoint, runlog
+from es_atari.core.config import Config, hydra_value, migrate_saved_config
 
 log = logging.getLogger("es_atari")
 

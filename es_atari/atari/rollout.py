@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from es_atari.atari import AtariEnv, noop_counts
-from es_atari.policy import FrozenPolicy, TorchFrozenPolicy
+from es_atari.atari.env import AtariEnv, noop_counts
+from es_atari.atari.policy import FrozenPolicy, TorchFrozenPolicy
 
 
 @dataclass(frozen=True)

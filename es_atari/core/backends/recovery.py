@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from es_atari.backends import WorkerDied, WorkerError
+from es_atari.core.backends import WorkerDied, WorkerError
 
 log = logging.getLogger("es_atari")
 

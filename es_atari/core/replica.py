@@ -1,6 +1,6 @@
 """What every replica of the paper's Algorithm 2 holds, whatever it plays (Salimans et al. 2017,
 §2.1): its own theta and Adam state, the shared noise table, and the `tell` that applies the
-broadcast returns. es_atari/replica.py (Atari) and es_atari/mujoco_replica.py (MuJoCo) add an
+broadcast returns. es_atari/atari/replica.py (Atari) and es_atari/mujoco/replica.py (MuJoCo) add an
 environment, a policy and the episode a task plays.
 """
 
@@ -11,9 +11,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from es_atari import checkpoint, runlog, strategy
-from es_atari.config import Config, es_params
-from es_atari.noise import NoiseTable
+from es_atari.core import checkpoint, runlog, strategy
+from es_atari.core.config import Config, es_params
+from es_atari.core.noise import NoiseTable
 
 EVAL_MEMBER = -1  # a task whose member is EVAL_MEMBER plays the unperturbed theta
 

@@ -2,7 +2,7 @@
 
 The dataclasses give every group a schema, so Hydra itself refuses a misspelt key or a value of
 the wrong type; the rest of the package is handed a `Config` instance, never a dict. The values,
-each with its source, live in conf/. es_atari/validation.py checks ranges, finiteness and
+each with its source, live in conf/. es_atari/core/validation.py checks ranges, finiteness and
 cross-field rules once, before any work, and raises ConfigError with a one-line message naming
 the bad value and the valid choices. `migrate_saved_config` reads the config an older run
 directory saved.
@@ -25,7 +25,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
-from es_atari.strategy import ESParams
+from es_atari.core.strategy import ESParams
 
 if TYPE_CHECKING:
     pass
@@ -160,7 +160,7 @@ class MujocoEnvConfig:
 class MLPPolicyConfig:
     name: str = MISSING
     hidden: list[int] = field(default_factory=lambda: [64, 64])
-    ac_bins: str | None = None  # None: the task's own (es_atari/mujoco.py TASKS)
+    ac_bins: str | None = None  # None: the task's own (es_atari/mujoco/env.py TASKS)
     ac_noise_std: float = MISSING
 
 
@@ -209,7 +209,7 @@ def group_schemas() -> dict[str, dict[str, tuple[str, type]]]:
     return {"atari": {**atari, "es": ("openai", ESConfig)}, MUJOCO: MUJOCO_SCHEMAS}
 
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 
 def register_configs() -> None:
@@ -243,7 +243,7 @@ def compose(overrides: Sequence[str] = (), *, with_hydra: bool = False) -> DictC
 def slug(name: object) -> str:
     """The resolver `${slug:${game}}`, a directory-safe game name: the ALE id's stem for known
     games ("Q*Bert" -> "Qbert"), MuJoCo tasks as named."""
-    from es_atari.games import UnknownGameError, resolve_game
+    from es_atari.atari.games import UnknownGameError, resolve_game
 
     try:
         return resolve_game(str(name)).slug
@@ -254,7 +254,7 @@ def slug(name: object) -> str:
 def per_game(table: Any, game: str) -> int:
     """The resolver `${per_game:${budget.per_game},${game}}`: a budget's frames for this game,
     by its canonical name (conf/budget/table1.yaml: timesteps per MuJoCo task)."""
-    from es_atari.mujoco import task
+    from es_atari.mujoco.env import task
 
     try:
         name = task(game).name
@@ -309,7 +309,7 @@ def es_params(config: Config) -> ESParams:
 # removed since.
 KEYS_ADDED_LATER: dict[str, Any] = {"es.pair_starts": "independent"}
 KEYS_REMOVED: tuple[str, ...] = ()  # backend.address was removed, then came back with ray
-DEFAULTS_FILE = Path(__file__).resolve().parents[1] / "conf" / "config.yaml"
+DEFAULTS_FILE = Path(__file__).resolve().parents[2] / "conf" / "config.yaml"
 
 
 def migrate_saved_config(saved: Any) -> dict[str, Any]:

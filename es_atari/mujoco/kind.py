@@ -1,4 +1,4 @@
-"""The MuJoCo kind of the training loop: what es_atari/train.py's `run_generations` (Algorithm 2:
+"""The MuJoCo kind of the training loop: what es_atari/core/loop.py's `run_generations` (Algorithm 2:
 ask, evaluate, tell, log) calls for env=mujoco, and what surrounds it.
 
 The evaluate step, `play`, is the reference's batch rule made deterministic. ES run_master
@@ -15,7 +15,7 @@ first wave; as in the reference they count into the run's timesteps but not into
 Observation statistics (Algorithm 2's only other shared state): each training result carries
 its rollout's increments when that rollout recorded (probability `es.calc_obstat_prob`, drawn
 from the rollout's seeded stream). The driver adds them to its statistics in task order (exact
-sums: es_atari/obstat.py) and broadcasts the normalisation they give with `tell`: two float32
+sums: es_atari/mujoco/obstat.py) and broadcasts the normalisation they give with `tell`: two float32
 vectors, never parameters. The statistics are the driver's state and go into every
 checkpoint's manifest (`driver.obstat`), so a resumed run normalises exactly as one never
 stopped; at the end they are written beside theta_final.npy (obstat_final.json) for the
@@ -32,13 +32,15 @@ from typing import Any
 
 import numpy as np
 
-from es_atari import rundir, runlog
-from es_atari.backends import Backend
-from es_atari.checkpoint import DriverState
-from es_atari.config import Config
-from es_atari.generation import Generation
-from es_atari.mujoco import Task
-from es_atari.mujoco_replica import (
+from es_atari.core import rundir, runlog
+from es_atari.core.backends import Backend
+from es_atari.core.checkpoint import DriverState
+from es_atari.core.config import Config
+from es_atari.core.generation import Generation
+from es_atari.core.rundir import RunDir
+from es_atari.mujoco.env import Task
+from es_atari.mujoco.obstat import merge
+from es_atari.mujoco.replica import (
     EVAL_MEMBER,
     MujocoReplica,
     MujocoResult,
@@ -49,8 +51,6 @@ from es_atari.mujoco_replica import (
     obstat_of,
     write_final_obstat,
 )
-from es_atari.obstat import merge
-from es_atari.rundir import RunDir
 
 
 def batch_full(population: list[MujocoResult], config: Config) -> bool:
@@ -97,7 +97,7 @@ def play(
 
 
 class MujocoKind:
-    """The MuJoCo side of es_atari/generation.py's `Kind`."""
+    """The MuJoCo side of es_atari/core/generation.py's `Kind`."""
 
     play = staticmethod(play)
 

@@ -6,7 +6,7 @@ virtual batch normalisation for MuJoCo. The details follow the reference
 code, openai/evolution-strategies-starter, ``es_distributed/policies.py`` (``MujocoPolicy``,
 ``bins``) and ``es_distributed/tf_util.py`` (``dense``, ``normc_initializer``):
 
-* input ``clip((obs - ob_mean) / ob_std, -5, 5)``, the running statistics of ``es_atari.obstat``;
+* input ``clip((obs - ob_mean) / ob_std, -5, 5)``, the running statistics of ``es_atari.mujoco.obstat``;
 * hidden layers ``tanh(x @ W + b)``; weights normc-initialised with scale 1.0, biases zero;
 * continuous actions: a linear output layer (normc scale 0.01), nothing squashes or clips it;
 * ``uniform:K`` actions: the output layer gives ``ac_dim * K`` logits (normc 0.01), read as
@@ -38,7 +38,7 @@ from itertools import pairwise
 import numpy as np
 from numba import njit
 
-from .obstat import ObNorm
+from es_atari.mujoco.obstat import ObNorm
 
 OB_CLIP = 5.0  # reference: tf.clip_by_value((o - ob_mean) / ob_std, -5.0, 5.0)
 HIDDEN_INIT_STD = 1.0  # reference: U.normc_initializer(1.0) for the hidden layers

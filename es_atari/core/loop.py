@@ -8,14 +8,14 @@ Each generation, in `run_generations`:
     log       one progress.csv row; a checkpoint when due
 
 The driver holds no theta: the replicas own it, and after start-up only tasks and scalars cross
-a process boundary. Everything random comes from es_atari/streams.py, so a run's parameters
+a process boundary. Everything random comes from es_atari/core/streams.py, so a run's parameters
 depend on its config only, never on the number of workers or on where it was stopped and
 resumed. The run directory's lifecycle (new, resumed, refused, status, signals) is
-es_atari/rundir.py.
+es_atari/core/rundir.py.
 
 The loop is the same for Atari and for MuJoCo (Table 1); what differs between them, the
-replicas and the evaluate step among it, is a `Kind` (es_atari/generation.py): Atari's in
-es_atari/atari_train.py, MuJoCo's in es_atari/mujoco_train.py, chosen by the config's env group.
+replicas and the evaluate step among it, is a `Kind` (es_atari/core/generation.py): Atari's in
+es_atari/atari/kind.py, MuJoCo's in es_atari/mujoco/kind.py, chosen by the config's env group.
 """
 
 from __future__ import annotations
@@ -33,18 +33,18 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from es_atari import checkpoint, rundir, runlog, strategy, tensorboard
-from es_atari.atari_train import ATARI
-from es_atari.backends import Backend, CapacityError, WorkerError, make_backend
-from es_atari.backends.recovery import checkpoint_restart
-from es_atari.checkpoint import DriverState
-from es_atari.config import Config, default_workers, es_params, kind, to_config
-from es_atari.generation import Generation, Kind, NonFiniteError
-from es_atari.mujoco_train import MUJOCO
-from es_atari.noise import NoiseTableError, verify_table
-from es_atari.progress import Budget, budget_line
-from es_atari.rundir import Interrupted, RunDir, TrainingStopped
-from es_atari.validation import validate
+from es_atari.atari.kind import ATARI
+from es_atari.core import checkpoint, rundir, runlog, strategy, tensorboard
+from es_atari.core.backends import Backend, CapacityError, WorkerError, make_backend
+from es_atari.core.backends.recovery import checkpoint_restart
+from es_atari.core.checkpoint import DriverState
+from es_atari.core.config import Config, default_workers, es_params, kind, to_config
+from es_atari.core.generation import Generation, Kind, NonFiniteError
+from es_atari.core.noise import NoiseTableError, verify_table
+from es_atari.core.progress import Budget, budget_line
+from es_atari.core.rundir import Interrupted, RunDir, TrainingStopped
+from es_atari.core.validation import validate
+from es_atari.mujoco.kind import MUJOCO
 
 log = logging.getLogger("es_atari")
 
@@ -93,7 +93,7 @@ def _train(
         driver.episode_cap = config.es.episode_cap.initial
     factory = pipeline.replica_factory(config, game, run.path, run.resume)
     # A replacement for a worker that dies starts from the newest checkpoint, as a resume does
-    # (es_atari/backends/recovery.py); a Ray node finds or builds the table, checked as here.
+    # (es_atari/core/backends/recovery.py); a Ray node finds or builds the table, checked as here.
     restart = functools.partial(
         checkpoint_restart, functools.partial(pipeline.replica_factory, config, game, run.path)
     )

@@ -20,7 +20,7 @@ bit); `pool` runs one worker per process on this machine; `ray` runs one worker 
 on the nodes of a Ray cluster.
 
 A worker that dies (pool, ray) is replaced and its unfinished tasks are dealt again, up to
-`max_failures` deaths between two `failures()` calls (es_atari/backends/recovery.py): a
+`max_failures` deaths between two `failures()` calls (es_atari/core/backends/recovery.py): a
 replacement is built by the current restart factory (`restart` may set a new one after a
 `call`: training's is "from the newest checkpoint") and replays the broadcasts made since.
 `node_setup`, a picklable callable, runs once on every Ray node before a worker uses it there
@@ -80,15 +80,15 @@ def make_backend(
     """`workers`: how many (ray: None is the cluster's CPUs / cpus_per_worker). max_failures 0
     stops at the first death, as a backend without recovery does."""
     if name == "serial":
-        from es_atari.backends.serial import SerialBackend
+        from es_atari.core.backends.serial import SerialBackend
 
         return SerialBackend(factory)
     if name == "pool":
-        from es_atari.backends.pool import PoolBackend
+        from es_atari.core.backends.pool import PoolBackend
 
         return PoolBackend(factory, workers, max_failures, restart)
     if name == "ray":
-        from es_atari.backends.ray import RayBackend
+        from es_atari.core.backends.ray import RayBackend
 
         return RayBackend(
             factory, workers, max_failures, restart, node_setup, address, cpus_per_worker

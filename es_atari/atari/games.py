@@ -41,7 +41,7 @@ def _key(name: str) -> str:
 @cache
 def all_games() -> tuple[Game, ...]:
     """The 50 games of the paper's Table 2, in the table's order."""
-    with files("es_atari").joinpath("data/games.csv").open() as f:
+    with files("es_atari.atari").joinpath("data/games.csv").open() as f:
         return tuple(
             Game(row["game"], row["ale_id"], row["rom"], int(row["n_actions_minimal"]))
             for row in csv.DictReader(f)

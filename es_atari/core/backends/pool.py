@@ -17,7 +17,7 @@ The wire protocol, driver -> worker:
 Anything else is answered ("error", ...), as is any exception in the worker: the driver never
 waits on a message the worker did not understand.
 
-A worker process that dies (its pipe closes) is replaced as es_atari/backends/recovery.py says:
+A worker process that dies (its pipe closes) is replaced as es_atari/core/backends/recovery.py says:
 its task goes back to the front of the queue, a new process takes its slot, and while the new
 one builds its worker and replays the broadcasts it missed (one message at a time, so neither
 side can block on a full pipe) the other workers go on with the generation's tasks.
@@ -36,9 +36,9 @@ from multiprocessing import get_context
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
-from es_atari.backends import WorkerDied, WorkerError, remote_method
-from es_atari.backends.recovery import READY, Recovery, Replayed, Restart
-from es_atari.threads import pin_threads, single_threaded_children
+from es_atari.core.backends import WorkerDied, WorkerError, remote_method
+from es_atari.core.backends.recovery import READY, Recovery, Replayed, Restart
+from es_atari.core.threads import pin_threads, single_threaded_children
 
 MESSAGE_KINDS = ("run", "call", "stop")
 # What the fork server imports before it forks any worker; a module not installed is skipped.

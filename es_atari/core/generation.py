@@ -1,6 +1,6 @@
 """One generation as the training loop sees it: the results of its evaluate step, computed
 once (`Generation`), and what a kind of environment supplies around the loop (`Kind`: Atari's in
-es_atari/atari_train.py, MuJoCo's in es_atari/mujoco_train.py)."""
+es_atari/atari/kind.py, MuJoCo's in es_atari/mujoco/kind.py)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from es_atari.backends import Backend
-from es_atari.checkpoint import DriverState
-from es_atari.config import Config
-from es_atari.replica import Result
-from es_atari.rundir import RunDir
+from es_atari.atari.replica import Result
+from es_atari.core.backends import Backend
+from es_atari.core.checkpoint import DriverState
+from es_atari.core.config import Config
+from es_atari.core.rundir import RunDir
 
 
 class NonFiniteError(RuntimeError):

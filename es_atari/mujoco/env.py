@@ -20,7 +20,7 @@ The rollout follows the reference code, openai/evolution-strategies-starter
 * the return is the undiscounted sum of rewards; steps count every ``env.step`` call exactly.
 
 Independent of the Atari code: it needs numpy, gymnasium[mujoco] and the two sibling modules
-``es_atari.mlp`` and ``es_atari.obstat`` only.
+``es_atari.mujoco.policy`` and ``es_atari.mujoco.obstat`` only.
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .mlp import MLP
-from .obstat import ObNorm, ObStat
+from es_atari.mujoco.obstat import ObNorm, ObStat
+from es_atari.mujoco.policy import MLP
 
 if TYPE_CHECKING:
     from numpy.random import Generator
@@ -313,7 +313,7 @@ def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRat
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m es_atari.mujoco [seconds]``: print steps/s of the six tasks, one process."""
+    """``python -m es_atari.mujoco.env [seconds]``: print steps/s of the six tasks, one process."""
     import os
     import sys
 

@@ -37,7 +37,7 @@ from typing import Protocol
 
 import numpy as np
 
-from es_atari.streams import Stream, generator
+from es_atari.core.streams import Stream, generator
 
 RANK_TIES = ("average", "ordinal")
 EPISODE_CAP_MODES = ("fixed", "adaptive")

@@ -286,7 +286,7 @@ class TorchFrozenPolicy:
 
 class FrozenPolicy:
     """Greedy actions from folded weights through the incremental numba forward
-    (es_atari/kernels.py).
+    (es_atari/atari/kernels.py).
 
     Stateful within an episode: a step whose stack is the previous one shifted by one new frame
     is evaluated incrementally from what changed; any other observation (the first of an
@@ -295,7 +295,7 @@ class FrozenPolicy:
     """
 
     def __init__(self, layers, pads, strides, obs_shape, refresh_every: int = 100) -> None:
-        from es_atari import kernels
+        from es_atari.atari import kernels
 
         self._kernels = kernels
         (w1, b1), (w2, b2), (w3, b3), (wo, bo) = layers

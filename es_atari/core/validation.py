@@ -7,7 +7,9 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
-from es_atari.config import (
+from es_atari.atari.games import Game, UnknownGameError, resolve_game
+from es_atari.atari.policy import FORWARDS, PADDINGS
+from es_atari.core.config import (
     ATARI_BUDGETS,
     BACKENDS,
     MUJOCO,
@@ -21,12 +23,10 @@ from es_atari.config import (
     group_schemas,
     kind,
 )
-from es_atari.games import Game, UnknownGameError, resolve_game
-from es_atari.policy import FORWARDS, PADDINGS
-from es_atari.strategy import EPISODE_CAP_MODES, RANK_TIES
+from es_atari.core.strategy import EPISODE_CAP_MODES, RANK_TIES
 
 if TYPE_CHECKING:
-    from es_atari.mujoco import Task
+    from es_atari.mujoco.env import Task
 
 
 class Checks:
@@ -158,7 +158,7 @@ def validate(cfg: Config) -> Game | Task:
     number("policy.reference_keep_prob", keep, "0 < p <= 1", 0 < keep <= 1)
     c.run(cfg)
 
-    from es_atari.replica import make_policy
+    from es_atari.atari.replica import make_policy
 
     c.noise_holds(es.noise.size, make_policy(cfg, game.n_actions).num_params, game.name)
     return game
@@ -196,9 +196,9 @@ def check_kinds(cfg: Config) -> None:
 
 def validate_mujoco(cfg: Config) -> Task:
     """Check a MuJoCo run's values (`validate` dispatches here); return its task."""
-    from es_atari.mlp import parse_ac_bins
-    from es_atari.mujoco import TASKS, task
-    from es_atari.mujoco_replica import make_policy
+    from es_atari.mujoco.env import TASKS, task
+    from es_atari.mujoco.policy import parse_ac_bins
+    from es_atari.mujoco.replica import make_policy
 
     c = Checks()
     need, integer, number = c.need, c.integer, c.number

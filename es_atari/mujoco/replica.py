@@ -1,7 +1,7 @@
 """One replica of the paper's Algorithm 2 for the MuJoCo tasks (Table 1, arXiv:1703.03864 §4.1),
 and the worker that evaluates a finished MuJoCo run.
 
-As es_atari/replica.py does for Atari: a replica holds its own theta and Adam state, an env and
+As es_atari/atari/replica.py does for Atari: a replica holds its own theta and Adam state, an env and
 the MLP; a task names a population member, its noise-table index and its step cap, and the
 result carries back a return, a step count and, for the 1% of training rollouts that record
 them, the rollout's observation-statistics increments (per-dimension sums: never parameters).
@@ -12,7 +12,7 @@ The rollout follows the reference code (openai/evolution-strategies-starter, es_
 es.py `run_worker`, `rollout_and_update_ob_stat`; policies.py `MujocoPolicy`): training rollouts
 add N(0, ac_noise_std^2) to every action and record with probability calc_obstat_prob;
 evaluation rollouts (the unperturbed theta) have neither. Every draw of a rollout comes from its
-own stream (es_atari/streams.py ROLLOUT), keyed by generation and task, so an episode does not
+own stream (es_atari/core/streams.py ROLLOUT), keyed by generation and task, so an episode does not
 depend on which worker plays it.
 """
 
@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from es_atari import runlog, strategy
-from es_atari.config import Config
-from es_atari.mlp import MLP
-from es_atari.mujoco import MujocoEnv, Task, run_episode, task
-from es_atari.obstat import ObNorm, ObStat
-from es_atari.replica_core import EVAL_MEMBER, ReplicaCore
-from es_atari.streams import Stream, generator
+from es_atari.core import runlog, strategy
+from es_atari.core.config import Config
+from es_atari.core.replica import EVAL_MEMBER, ReplicaCore
+from es_atari.core.streams import Stream, generator
+from es_atari.mujoco.env import MujocoEnv, Task, run_episode, task
+from es_atari.mujoco.obstat import ObNorm, ObStat
+from es_atari.mujoco.policy import MLP
 
 NO_REFERENCE_BATCH = np.zeros((0,), np.uint8)  # a checkpoint's VBN slot: no VBN for MuJoCo
 
@@ -59,7 +59,7 @@ class MujocoTask:
 
 @dataclass(frozen=True)
 class Episode:
-    """A rollout in the fields the training loop reads (es_atari/rollout.py's Episode)."""
+    """A rollout in the fields the training loop reads (es_atari/atari/rollout.py's Episode)."""
 
     episode_return: float
     steps: int  # env steps (timesteps)
@@ -165,7 +165,7 @@ def write_final_obstat(path: Path, stat: ObStat) -> None:
             "count": stat.n,  # observations recorded, plus the prior 1e-2
             "mean": norm.mean.tolist(),
             "std": norm.std.tolist(),
-            "exact": stat.to_dict(),  # es_atari/obstat.py ObStat.from_dict
+            "exact": stat.to_dict(),  # es_atari/mujoco/obstat.py ObStat.from_dict
         },
     )
 
@@ -195,7 +195,7 @@ class MujocoEvaluationWorker:
         theta_path: str | None = None,
         obstat: dict[str, Any] | None = None,
     ) -> None:
-        from es_atari.snapshot import load_theta
+        from es_atari.core.snapshot import load_theta
 
         self.config = config
         self.env = make_env(config)

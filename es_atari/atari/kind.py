@@ -1,4 +1,4 @@
-"""The Atari kind of the training loop (es_atari/generation.py's `Kind`): the paper's A3C FF
+"""The Atari kind of the training loop (es_atari/core/generation.py's `Kind`): the paper's A3C FF
 policy with virtual batch norm (Salimans et al. 2017, §2.2), whose reference batch is collected
 once from random play before the replicas start, and the evaluate step that plays a generation's
 2n perturbed episodes and theta's evaluation episodes in one map."""
@@ -12,17 +12,17 @@ from typing import Any
 
 import numpy as np
 
-from es_atari import rundir, runlog
-from es_atari.atari import noop_counts
-from es_atari.backends import Backend
-from es_atari.checkpoint import DriverState
-from es_atari.config import Config
-from es_atari.games import Game
-from es_atari.generation import Generation
-from es_atari.replica import EVAL_MEMBER, Replica, ReplicaSpec, Task, make_env, make_policy
-from es_atari.rollout import collect_reference_batch
-from es_atari.rundir import RunDir
-from es_atari.streams import Stream, generator
+from es_atari.atari.env import noop_counts
+from es_atari.atari.games import Game
+from es_atari.atari.replica import EVAL_MEMBER, Replica, ReplicaSpec, Task, make_env, make_policy
+from es_atari.atari.rollout import collect_reference_batch
+from es_atari.core import rundir, runlog
+from es_atari.core.backends import Backend
+from es_atari.core.checkpoint import DriverState
+from es_atari.core.config import Config
+from es_atari.core.generation import Generation
+from es_atari.core.rundir import RunDir
+from es_atari.core.streams import Stream, generator
 
 log = logging.getLogger("es_atari")
 

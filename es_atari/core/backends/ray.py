@@ -10,13 +10,13 @@ counted, as the pool does not count the pipe's). Small arguments and results tra
 Ray's task messages, never through the object store.
 
 The noise table is never shipped from the driver: before any actor uses a node, `node_setup`
-(training's: es_atari/noise.py verify_table with the driver's checksum) runs once on that node,
+(training's: es_atari/core/noise.py verify_table with the driver's checksum) runs once on that node,
 pinned to it, and builds or finds the memory-mapped table in the node's cache and checks it;
 every actor on the node then maps that one file. A node that joins later is set up before its
 first actor's results are used.
 
 An actor that dies (its process killed or out of memory, or its node gone) is replaced as a pool
-worker is (es_atari/backends/recovery.py): Ray restarts nothing by itself (max_restarts=0), as a
+worker is (es_atari/core/backends/recovery.py): Ray restarts nothing by itself (max_restarts=0), as a
 restarted actor would come back at the seed's theta. The replacement's replay is submitted
 right behind its construction and its first task behind the replay (an actor runs its calls in
 order), and its replayed answers are checked before any result of it is used.
@@ -38,9 +38,9 @@ import ray
 from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from es_atari.backends import CapacityError, WorkerDied, WorkerError, remote_method
-from es_atari.backends.recovery import Recovery, Replayed, Restart
-from es_atari.threads import THREAD_ENV, pin_threads
+from es_atari.core.backends import CapacityError, WorkerDied, WorkerError, remote_method
+from es_atari.core.backends.recovery import Recovery, Replayed, Restart
+from es_atari.core.threads import THREAD_ENV, pin_threads
 
 log = logging.getLogger("es_atari")
 

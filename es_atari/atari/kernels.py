@@ -37,7 +37,7 @@ from numba import njit
 
 
 class Weights(NamedTuple):
-    """The folded network of one episode (es_atari/policy.py, AtariPolicy.freeze)."""
+    """The folded network of one episode (es_atari/atari/policy.py, AtariPolicy.freeze)."""
 
     pad1: int  # "SAME" padding before conv1's input (top/left)
     stride1: int

@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from es_atari import runlog
-from es_atari.atari import AtariEnv, Preprocessing
-from es_atari.config import Config
-from es_atari.policy import AtariPolicy, FrozenPolicy, TorchFrozenPolicy
-from es_atari.replica_core import EVAL_MEMBER, ReplicaCore
-from es_atari.rollout import Episode, run_episode
+from es_atari.atari.env import AtariEnv, Preprocessing
+from es_atari.atari.policy import AtariPolicy, FrozenPolicy, TorchFrozenPolicy
+from es_atari.atari.rollout import Episode, run_episode
+from es_atari.core import runlog
+from es_atari.core.config import Config
+from es_atari.core.replica import EVAL_MEMBER, ReplicaCore
 
 
 @dataclass(frozen=True)

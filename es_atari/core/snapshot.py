@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from es_atari import checkpoint, runlog
+from es_atari.core import checkpoint, runlog
 
 CHECKPOINT_EVAL_FILE = "checkpoint_eval.json"  # never eval.json: that one is the final theta's
 CHECKPOINT_VIDEO = "episode0"  # .gif and .mp4 in a checkpoint's evaluation directory
