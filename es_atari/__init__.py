@@ -43,4 +43,6 @@ from es_atari.core.threads import default_single_threaded
 
 default_single_threaded()  # before numpy loads, in every process that imports the package
 
+import es_atari.kinds  # noqa: E402, F401  (registers the kinds by name; imports none of them)
+
 __version__ = "0.1.0"

@@ -17,6 +17,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from es_atari.core import kinds
 from es_atari.core.config import (
     ConfigError,
     compose,
@@ -24,7 +25,7 @@ from es_atari.core.config import (
     to_config,
     unreadable_override,
 )
-from es_atari.core.runlog import RunDirError, is_run_dir
+from es_atari.core.runlog import CONFIG_DIR, RunDirError, is_run_dir
 
 register_configs()
 
@@ -48,8 +49,8 @@ def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     _MODES.add(HydraConfig.get().mode)
     fresh = not is_run_dir(run_dir)
+    from es_atari.core.evaluation import EvaluationError
     from es_atari.core.rundir import Interrupted, RunDir, TrainingStopped
-    from es_atari.evaluate import EvaluationError
 
     stopping = _stopping_marker()
     if stopping is not None and stopping.exists():
@@ -80,7 +81,7 @@ def main(cfg: DictConfig) -> None:
         print(f"error: {e}", file=sys.stderr)
         # Hydra made the directory (and its log) before we could check the config: remove it if
         # it is ours and empty of results, so a refused command leaves nothing behind.
-        if fresh and not is_run_dir(run_dir) and not (run_dir / ".hydra").exists():
+        if fresh and not is_run_dir(run_dir) and not (run_dir / CONFIG_DIR).exists():
             shutil.rmtree(run_dir, ignore_errors=True)
             with contextlib.suppress(OSError):  # and the date folder Hydra made for it, if empty
                 run_dir.parent.rmdir()
@@ -268,10 +269,9 @@ def _precheck(argv: list[str]) -> None:
             stop = ("Config search path", "full_key:", "To append to your config")
             cut = next((k for k, ln in enumerate(lines) if ln.startswith(stop)), None)
             parts += [ln for ln in lines[:cut] if ln not in parts]
-        if "env=mujoco" in argv and not {"policy=mlp", "es=mujoco"} <= set(argv):
-            from es_atari.core.config import MUJOCO_GROUPS
-
-            parts.append(f"a MuJoCo run needs {MUJOCO_GROUPS}")
+        env = next((a.partition("=")[2] for a in argv if a.startswith("env=")), None)
+        if env in kinds.names() and env != kinds.DEFAULT[0]:  # the other groups must follow
+            parts.append(f"a {env} run needs {kinds.get(env).groups}")
         print(f"error: {'; '.join(parts).replace(':;', ':')}", file=sys.stderr)
         sys.exit(2)
 

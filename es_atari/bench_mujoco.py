@@ -1,9 +1,9 @@
 """`make bench-mujoco` / `python -m es_atari.bench_mujoco`: MuJoCo training's steps per second
 beside the bare simulator's, measured in one run on this machine.
 
-  bare      gymnasium's `env.step` with uniform random actions (es_atari/mujoco/env.py
-            `bare_step_rate`), in 1 process and in N processes at once, before and after the
-            training, so that a machine whose speed drifts during the run shows it;
+  bare      gymnasium's `env.step` with uniform random actions (`bare_step_rate`), in 1 process
+            and in N processes at once, before and after the training, so that a machine
+            whose speed drifts during the run shows it;
   training  ES at the `table1` budget's settings (conf/es/mujoco.yaml) on the pool with N
             workers for a few generations, timesteps per second as progress.csv counts them
             (every rollout, evaluation rollouts included), over the generations after the first
@@ -20,34 +20,139 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import platform
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from es_atari.bench import add_run_arguments, worker_count
 from es_atari.core import runlog
+from es_atari.mujoco.tasks import TASKS, task
 
 
-def _bare_many(task: str, processes: int, seconds: float) -> float:
-    """Sum of `processes` simultaneous processes' bare steps/s."""
-    from es_atari.mujoco.env import bare_step_rate
+@dataclass(frozen=True)
+class StepRate:
+    """Steps per second of one task in one process (docs/mujoco.md, "Steps per second")."""
 
-    with multiprocessing.get_context("spawn").Pool(processes) as pool:
-        rates = pool.starmap(bare_step_rate, [(task, seconds, seed) for seed in range(processes)])
+    task: str
+    bare: float  # gym.make(env_id).step with uniform random actions; resets not timed
+    policy: float  # MLP forward + obs normalisation + noise + wrapper step; resets not timed
+    rollout: float  # run_episode end to end: the policy column plus resets, as training runs
+    rollout_cpu: float  # the same loop per second of this process's CPU time (load-independent)
+
+
+def bare_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> float:
+    """Steps/s of ``gym.make(env_id).step`` with uniform random actions from
+    ``default_rng(seed)`` for about ``seconds`` (TimeLimit, order enforcing and the passive
+    checker included, as any gymnasium user gets them); only the ``env.step`` calls are timed."""
+    import gymnasium as gym
+
+    clock = time.perf_counter
+    rng = np.random.default_rng(seed)
+    env = gym.make(task(name).env_id)
+    low, high = env.action_space.low, env.action_space.high
+    env.reset(seed=seed)
+    n, busy, start = 0, 0.0, clock()
+    while clock() - start < seconds:
+        a = rng.uniform(low, high)
+        t0 = clock()
+        _, _, term, trunc, _ = env.step(a)
+        busy += clock() - t0
+        n += 1
+        if term or trunc:
+            env.reset(seed=int(rng.integers(2**31)))
+    env.close()
+    return n / busy
+
+
+def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRate:
+    """Time about ``seconds`` of each of the three loops of ``StepRate`` for one task.
+
+    Bare: ``bare_step_rate``. Policy: the body of ``run_episode`` (``MLP.act`` on a
+    fresh normc theta with ``ObStat.initial`` normalisation, N(0, 0.01**2) action noise,
+    ``MujocoEnv.step``), again timing steps only. Rollout: whole ``run_episode`` calls, resets
+    and episode set-up included; with the short episodes of an untrained policy this is lower
+    than a trained policy's 1000-step episodes would give. ``rollout_cpu`` divides by the
+    process's CPU time instead of wall time, which other processes on the machine affect less.
+    """
+    from es_atari.mujoco.env import make_env, make_policy, run_episode
+    from es_atari.mujoco.obstat import ObStat
+
+    clock = time.perf_counter
+    t = task(name)
+    bare = bare_step_rate(name, seconds, seed)
+    rng = np.random.default_rng(seed)
+
+    with make_env(t.name) as menv:
+        pol = make_policy(menv, t.name)
+        theta = pol.init(seed)
+        norm = ObStat.initial(menv.ob_dim).normalization()
+        act = pol.forward(pol.unflatten(theta), norm)
+        ob = menv.reset(seed)
+        n, busy, start = 0, 0.0, clock()
+        while clock() - start < seconds:
+            t0 = clock()
+            a = act(ob).astype(np.float64)
+            a += 0.01 * rng.standard_normal(a.shape)
+            ob, _, done = menv.step(a)
+            busy += clock() - t0
+            n += 1
+            if done:
+                ob = menv.reset(int(rng.integers(2**31)))
+        with_policy = n / busy
+
+        n, start, cpu0 = 0, clock(), time.process_time()
+        while (elapsed := clock() - start) < seconds:
+            n += run_episode(menv, pol, theta, norm, rng, 0.01).steps
+        rollout = n / elapsed
+        rollout_cpu = n / (time.process_time() - cpu0)
+    return StepRate(t.name, bare, with_policy, rollout, rollout_cpu)
+
+
+def print_rates(seconds: float) -> None:
+    """Every task's `StepRate` in one process, as a table (docs/mujoco.md, "Steps per second")."""
+    print(f"load average before: {os.getloadavg()}")
+    print(f"{'steps/s':<24}{'bare env.step':>14}{'with MLP':>10}{'rollouts':>10}{'per CPU s':>11}")
+    for name in TASKS:
+        r = measure_step_rate(name, seconds)
+        print(
+            f"{r.task:<24}{r.bare:>14,.0f}{r.policy:>10,.0f}{r.rollout:>10,.0f}"
+            f"{r.rollout_cpu:>11,.0f}"
+        )
+    print(f"load average after: {os.getloadavg()}")
+
+
+class BareStepWorker:
+    """A backend worker that times `bare_step_rate` for a (task, seconds, seed) task."""
+
+    def run(self, job: tuple[str, float, int]) -> float:
+        return bare_step_rate(*job)
+
+    def close(self) -> None:
+        pass
+
+
+def _bare_many(task_name: str, processes: int, seconds: float) -> float:
+    """Sum of `processes` simultaneous processes' bare steps/s (the pool backend's workers)."""
+    from es_atari.core.backends import make_backend
+
+    backend = make_backend("pool", BareStepWorker, processes)
+    try:
+        rates = backend.map([(task_name, seconds, seed) for seed in range(processes)])
+    finally:
+        backend.close()
     return float(sum(rates))
 
 
 def measure_bare(task: str, processes: int, seconds: float) -> dict[str, float]:
-    from es_atari.mujoco.env import bare_step_rate
-
     return {
         "steps_per_s_1": bare_step_rate(task, seconds, 0),
         f"steps_per_s_{processes}": _bare_many(task, processes, seconds),
@@ -123,7 +228,13 @@ def measure_side_by_side(task: str, runs: int, generations: int, run_root: Path)
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--task", default="Hopper", help="one of es_atari/mujoco/env.py TASKS")
+    parser.add_argument("--task", default="Hopper", help="one of es_atari/mujoco/tasks.py TASKS")
+    parser.add_argument(
+        "--rates",
+        type=float,
+        metavar="SECONDS",
+        help="only print every task's steps/s in one process, SECONDS per loop (StepRate)",
+    )
     add_run_arguments(parser)
     parser.add_argument("--bare-seconds", type=float, default=10.0)
     parser.add_argument("--out", default=None, help="JSON (default: runs/bench/mujoco-<task>.json)")
@@ -133,8 +244,9 @@ def main(argv: list[str] | None = None) -> int:
         help="also train --workers runs of 1 worker each at once (+launcher=parallel)",
     )
     args = parser.parse_args(argv)
-
-    from es_atari.mujoco.env import TASKS
+    if args.rates is not None:
+        print_rates(args.rates)
+        return 0
 
     if args.task not in TASKS:
         print(f"error: --task {args.task!r} is invalid; valid: {', '.join(TASKS)}", file=sys.stderr)

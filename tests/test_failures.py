@@ -17,7 +17,8 @@ import pytest
 
 from es_atari.core import checkpoint, runlog, strategy
 from es_atari.core.backends import WorkerError, make_backend
-from es_atari.core.config import kind, load_run_config
+from es_atari.core.config import load_run_config
+from es_atari.core.kinds import kind_name
 from es_atari.core.loop import train
 from es_atari.core.rundir import TrainingStopped
 from es_atari.core.runlog import logged_generations
@@ -206,7 +207,7 @@ def test_every_committed_run_loads_as_a_typed_config_and_its_log_resumes(tmp_pat
         run_dir = config_path.parent.parent
         config = load_run_config(run_dir)
         assert config.game
-        if kind(config) == "atari":  # a MuJoCo run (Table 1) has no pair starts
+        if kind_name(config) == "atari":  # a MuJoCo run (Table 1) has no pair starts
             assert config.es.pair_starts in ("independent", "shared")
     old = next(p.parent.parent for p in COMMITTED if (p.parent.parent / "progress.csv").exists())
     copy = tmp_path / runlog.PROGRESS_FILE

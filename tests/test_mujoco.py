@@ -285,10 +285,11 @@ def test_timesteps_are_counted_exactly_and_the_cap_holds(hopper):
         hopper.step(np.zeros(3))
 
 
-def test_all_six_tasks_build(tmp_path, monkeypatch):
+def test_every_task_builds(tmp_path, monkeypatch):
     pytest.importorskip("mujoco")
     monkeypatch.chdir(tmp_path)  # HalfCheetah's settotalmass warning goes to ./MUJOCO_LOG.TXT
-    from es_atari.mujoco.env import TASKS, make_env, make_policy
+    from es_atari.mujoco.env import make_env, make_policy
+    from es_atari.mujoco.tasks import TASKS
 
     sizes = {}
     for name in TASKS:
@@ -297,6 +298,7 @@ def test_all_six_tasks_build(tmp_path, monkeypatch):
     assert sizes == {
         "HalfCheetah": (17, 6, 5702),
         "Hopper": (11, 3, 6878),
+        "Humanoid": (348, 17, 27601),  # 348 observations in v5 (376 in gym's v1)
         "InvertedDoublePendulum": (9, 1, 4865),  # 9 observations in v5 (11 in gym's v1)
         "InvertedPendulum": (4, 1, 4545),
         "Swimmer": (8, 2, 6036),
@@ -310,13 +312,7 @@ def test_the_mujoco_benchmark_refuses_an_unknown_task_in_one_line(tmp_path):
     out = python_m("es_atari.bench_mujoco", "--task", "Hoper", "--out", str(tmp_path / "b.json"))
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.strip() == (
-        "error: --task 'Hoper' is invalid; valid: HalfCheetah, Hopper, "
+        "error: --task 'Hoper' is invalid; valid: HalfCheetah, Hopper, Humanoid, "
         "InvertedDoublePendulum, InvertedPendulum, Swimmer, Walker2d"
     )
     assert not (tmp_path / "b.json").exists()
-
-
-def test_bare_step_rate_times_random_actions():
-    from es_atari.mujoco.env import bare_step_rate
-
-    assert bare_step_rate("InvertedPendulum", seconds=0.2) > 100

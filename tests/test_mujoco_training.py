@@ -221,7 +221,7 @@ def test_progress_counts_timesteps_of_every_rollout(runs):
 
 @pytest.mark.slow
 def test_evaluation_of_a_mujoco_run(runs):
-    from es_atari.evaluate import evaluate_run
+    from es_atari.core.evaluation import evaluate_run
 
     d = runs["serial"]
     report = evaluate_run(d, ["evaluate.episodes=3", "evaluate.workers=2"])

@@ -301,7 +301,7 @@ def test_evaluation_protocol(tmp_path):
     """No-ops within 1..30, the frame cap respected, raw scores: replayed episode by episode."""
     from es_atari.atari.replica import make_eval_env, run_policy
     from es_atari.atari.rollout import run_episode
-    from es_atari.evaluate import evaluate_run
+    from es_atari.core.evaluation import evaluate_run
 
     d = tmp_path / "run"
     out = run_cli(d, "game=SpaceInvaders", "budget.generations=1")

@@ -106,7 +106,8 @@ def cli(*args, cwd=ROOT):
         ("es.pair_starts=both", "valid: independent, shared"),
         (
             "budget=foo",
-            "Available options in 'budget': humanoid; local; mujoco_smoke; paper; smoke; survey; table1",
+            "Available options in 'budget': "
+            "humanoid; local; mujoco_smoke; paper; smoke; survey; table1",
         ),
         ("es.sigmaa=1", "Key 'sigmaa' not in 'ESConfig'"),
         ("es.sigma=abc", "'abc' of type 'str' could not be converted to Float"),

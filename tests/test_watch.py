@@ -15,8 +15,8 @@ import pytest
 
 from es_atari import sweep
 from es_atari.core import checkpoint, progress, runlog
+from es_atari.core.evaluation import CHECKPOINT_EVAL_FILE, EvaluationError, evaluate_run
 from es_atari.core.runlog import logged_generations
-from es_atari.evaluate import CHECKPOINT_EVAL_FILE, EvaluationError, evaluate_run
 
 from .conftest import ROOT, python_m
 from .test_resume import command

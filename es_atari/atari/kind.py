@@ -1,37 +1,47 @@
-"""The Atari kind of the training loop (es_atari/core/generation.py's `Kind`): the paper's A3C FF
-policy with virtual batch norm (Salimans et al. 2017, §2.2), whose reference batch is collected
+"""The Atari kind (es_atari/core/kinds.py's `Kind`): the paper's A3C FF policy with virtual
+batch norm (Salimans et al. 2017, §2.2) on the Table 2 games, whose reference batch is collected
 once from random play before the replicas start, and the evaluate step that plays a generation's
-2n perturbed episodes and theta's evaluation episodes in one map."""
+2n perturbed episodes and theta's evaluation episodes in one map. Light to import: the emulator
+and torch load where a method needs them."""
 
 from __future__ import annotations
 
 import functools
 import logging
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from es_atari.atari.env import noop_counts
-from es_atari.atari.games import Game
-from es_atari.atari.replica import EVAL_MEMBER, Replica, ReplicaSpec, Task, make_env, make_policy
-from es_atari.atari.rollout import collect_reference_batch
-from es_atari.core import rundir, runlog
+from es_atari.atari.config import SCHEMAS
+from es_atari.atari.games import Game, UnknownGameError, resolve_game
+from es_atari.core import runlog
 from es_atari.core.backends import Backend
 from es_atari.core.checkpoint import DriverState
 from es_atari.core.config import Config
 from es_atari.core.generation import Generation
-from es_atari.core.rundir import RunDir
+from es_atari.core.kinds import EvaluationPlan
+from es_atari.core.replica import EVAL_MEMBER
+from es_atari.core.rundir import RunDir, write_run_info
+from es_atari.core.snapshot import Theta
 from es_atari.core.streams import Stream, generator
+
+if TYPE_CHECKING:
+    from es_atari.atari.replica import AtariTask
+    from es_atari.core.validation import Checks
 
 log = logging.getLogger("es_atari")
 
 
 def generation_tasks(
     config: Config, generation: int, indices: np.ndarray, step_cap: int
-) -> list[Task]:
+) -> list[AtariTask]:
     """The population's 2n episodes (member m plays pair m // 2's noise, + for even m), then the
     unperturbed theta's evaluation episodes, each with its no-op count at reset."""
+    from es_atari.atari.env import noop_counts
+    from es_atari.atari.replica import AtariTask
+
     es = config.es
     rng = generator(config.seed, Stream.NOOPS, generation)
     noops = noop_counts(rng, es.population + es.eval_episodes, config.env.noop_max)
@@ -39,15 +49,42 @@ def generation_tasks(
     if es.pair_starts == "shared":  # both members of pair i start from member 2i's draw
         member_noops = np.repeat(member_noops[::2], 2)
     tasks = [
-        Task(generation, m, int(indices[m // 2]), int(n), step_cap)
+        AtariTask(generation, m, int(indices[m // 2]), int(n), step_cap)
         for m, n in enumerate(member_noops)
     ]
-    tasks += [Task(generation, EVAL_MEMBER, -1, int(n), step_cap) for n in noops[es.population :]]
+    evaluation = noops[es.population :]
+    tasks += [AtariTask(generation, EVAL_MEMBER, -1, int(n), step_cap) for n in evaluation]
     return tasks
 
 
 class AtariKind:
-    """The Atari side of `Kind`: A3C FF with VBN, whose reference batch is collected once."""
+    """The Atari side of es_atari/core/kinds.py's `Kind`: A3C FF with VBN, whose reference batch
+    is collected once, on the Table 2 games."""
+
+    name = "atari"
+    schemas = SCHEMAS
+    budgets = ("smoke", "local", "survey", "paper")  # conf/budget/ presets for Atari
+    groups = "policy=a3c_ff es=openai"
+    keys_added_later: ClassVar[dict[str, Any]] = {"es.pair_starts": "independent"}
+
+    @staticmethod
+    def find(game: str) -> Game | None:
+        try:
+            return resolve_game(game)
+        except UnknownGameError:
+            return None
+
+    @staticmethod
+    def resolve(game: str) -> Game:
+        from es_atari.atari.validation import resolve
+
+        return resolve(game)
+
+    @staticmethod
+    def validate(config: Config, checks: Checks, game: Game) -> None:
+        from es_atari.atari.validation import validate
+
+        validate(config, checks, game)
 
     @staticmethod
     def play(
@@ -64,7 +101,14 @@ class AtariKind:
 
     @staticmethod
     def num_params(config: Config, game: Game) -> int:
+        from es_atari.atari.replica import make_policy
+
         return make_policy(config, game.n_actions).num_params
+
+    @staticmethod
+    def checkpoint_bytes(config: Config) -> int:
+        env, pol = config.env, config.policy  # the VBN reference batch, uint8 frames
+        return pol.reference_batch_size * env.frame_stack * env.screen_size**2
 
     @staticmethod
     def prepare(config: Config, game: Game, run: RunDir, n_params: int, workers: int) -> None:
@@ -74,13 +118,21 @@ class AtariKind:
     @staticmethod
     def replica_factory(
         config: Config, game: Game, run_dir: Path, resume: dict[str, Any] | None
-    ) -> functools.partial[Replica]:
+    ) -> Callable[[], Any]:
+        from es_atari.atari.replica import Replica, ReplicaSpec
+
         spec = ReplicaSpec(config, game.ale_id, str(run_dir), resume and resume["npz_path"])
         return functools.partial(Replica, spec)
 
     @staticmethod
     def finish(backend: Backend, run: RunDir, driver: DriverState, config: Config) -> None:
         backend.call("save_theta", str(run.path / runlog.FINAL_THETA_FILE))
+
+    @staticmethod
+    def evaluation(config: Config, run_dir: Path, theta: Theta, out_dir: Path) -> EvaluationPlan:
+        from es_atari.atari.evaluation import evaluation_plan
+
+        return evaluation_plan(config, run_dir, theta, out_dir)
 
 
 ATARI = AtariKind()
@@ -90,6 +142,9 @@ def _collect_reference_batch(
     config: Config, game: Game, run: RunDir, n_params: int, workers: int
 ) -> None:
     """The VBN reference batch, from random play seeded by the config; and run.json."""
+    from es_atari.atari.replica import make_env
+    from es_atari.atari.rollout import collect_reference_batch
+
     env = make_env(config, game.ale_id)
     rng = generator(config.seed, Stream.REFERENCE_BATCH)
     pol = config.policy
@@ -98,9 +153,8 @@ def _collect_reference_batch(
     )
     env.close()
     runlog.save_reference_batch(run.path / runlog.REFERENCE_BATCH_FILE, batch)
-    rundir.write_run_info(
-        run, config, game, n_params, workers=workers, reference_batch_frames=frames
-    )
+    fields = {"game": game.name, "ale_id": game.ale_id, "n_actions": game.n_actions}
+    write_run_info(run, config, fields, n_params, workers=workers, reference_batch_frames=frames)
     log.info(
         "%s (%s): %d actions; VBN batch of %d from %s random-play frames",
         game.name,

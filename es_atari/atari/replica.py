@@ -19,10 +19,11 @@ import numpy as np
 
 from es_atari.atari.env import AtariEnv, Preprocessing
 from es_atari.atari.policy import AtariPolicy, FrozenPolicy, TorchFrozenPolicy
-from es_atari.atari.rollout import Episode, run_episode
+from es_atari.atari.rollout import run_episode
 from es_atari.core import runlog
 from es_atari.core.config import Config
-from es_atari.core.replica import EVAL_MEMBER, ReplicaCore
+from es_atari.core.generation import Episode
+from es_atari.core.replica import MemberTask, ReplicaCore
 
 
 @dataclass(frozen=True)
@@ -34,21 +35,14 @@ class ReplicaSpec:
 
 
 @dataclass(frozen=True)
-class Task:
-    generation: int
-    member: int  # 0..2n-1 (pair member // 2; + for even, - for odd) or EVAL_MEMBER
-    noise_index: int  # where the pair's eps starts in the noise table (unused for EVAL_MEMBER)
+class AtariTask(MemberTask):
     noops: int  # no-op frames at reset
     step_cap: int  # agent steps
 
-    @property
-    def sign(self) -> int:
-        return 0 if self.member == EVAL_MEMBER else 1 - 2 * (self.member % 2)
-
 
 @dataclass(frozen=True)
-class Result:
-    task: Task
+class AtariResult:
+    task: AtariTask
     episode: Episode
     seconds: float  # time the replica spent on the task (perturbation, VBN, episode)
 
@@ -105,10 +99,10 @@ class Replica(ReplicaCore):
         init = None if spec.resume_from else self.policy.init_theta(cfg.seed)
         self.start_es(cfg, init, spec.resume_from, self.policy.num_params)
 
-    def run(self, task: Task) -> Result:
+    def run(self, task: AtariTask) -> AtariResult:
         start = time.perf_counter()
         theta = self.theta_for(task)
         episode = run_episode(
             self.env, freeze(self.policy, theta, self.config), task.noops, task.step_cap
         )
-        return Result(task, episode, time.perf_counter() - start)
+        return AtariResult(task, episode, time.perf_counter() - start)

@@ -3,20 +3,11 @@ the VBN reference batch."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from es_atari.atari.env import AtariEnv, noop_counts
 from es_atari.atari.policy import FrozenPolicy, TorchFrozenPolicy
-
-
-@dataclass(frozen=True)
-class Episode:
-    episode_return: float  # raw game score
-    steps: int  # agent steps chosen by the policy
-    frames: int  # every emulated frame, no-ops and FIRE at reset included
-    truncated: bool  # stopped by the step cap or the frame cap, not by the game
+from es_atari.core.generation import Episode
 
 
 def run_episode(

@@ -21,6 +21,7 @@ import hashlib
 import io
 import json
 import logging
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from es_atari.core import runlog
+from es_atari.core.backends import WorkerError
 from es_atari.core.config import migrate_saved_config
 from es_atari.core.strategy import AdamState, ESState
 
@@ -106,7 +108,7 @@ def write_manifest(
             "npz": npz.name,
             "npz_sha256": npz_sha256,
             "driver": asdict(driver),
-            "config_sha256": config_hash(config),
+            "config_sha256": config_hash(config, saved=False),
             "config": config,
             "rng": "numpy SeedSequence([seed, stream, generation]): no state beyond generation",
             "versions": versions,
@@ -136,24 +138,54 @@ def prune(run_dir: Path, keep: int) -> None:
 def latest_valid(run_dir: Path) -> dict[str, Any] | None:
     """The newest checkpoint whose files are complete and match their checksum."""
     for generation in reversed(checkpoints(run_dir)):
-        npz, manifest_path = _paths(run_dir, generation)
         try:
-            manifest = json.loads(manifest_path.read_text())
-            digest = hashlib.sha256(npz.read_bytes()).hexdigest()
-        except (OSError, ValueError) as e:
-            log.warning("checkpoint %d unreadable (%s); trying the one before", generation, e)
-            continue
-        if digest != manifest.get("npz_sha256"):
-            log.warning(
-                "checkpoint %d is damaged (sha256 %s..., expected %s...); trying the one before",
-                generation,
-                digest[:12],
-                str(manifest.get("npz_sha256"))[:12],
-            )
-            continue
-        manifest["npz_path"] = str(npz)
-        return manifest
+            return checked(npz_path(run_dir, generation))
+        except DamagedCheckpoint as e:
+            log.warning("%s; trying the one before", e)
     return None
+
+
+def restart_point(
+    replica_factory: Callable[[dict[str, Any]], Callable[[], Any]],
+    method: str,
+    args: tuple[Any, ...],
+) -> Callable[[], Callable[[], Any]] | None:
+    """Training's restart point for a backend (es_atari/core/backends/recovery.py `Restart`).
+    Once replica 0 has written a checkpoint (save_checkpoint(npz)), a replacement is built from
+    it: by `replica_factory(manifest)`, the way a resumed run builds its replicas, with the
+    manifest the driver writes beside the npz right after the call (it holds what the driver
+    keeps, such as MuJoCo's observation statistics). A damaged checkpoint is never started
+    from: `checked` refuses it."""
+    if method != "save_checkpoint":
+        return None
+    npz = Path(args[0])
+
+    def point() -> Callable[[], Any]:
+        try:
+            return replica_factory(checked(npz))
+        except DamagedCheckpoint as e:
+            raise WorkerError(f"{e}: no replacement can start from it") from None
+
+    return point
+
+
+class DamagedCheckpoint(RuntimeError):
+    """A checkpoint whose files are missing, unreadable or do not match their checksum."""
+
+
+def checked(npz: Path) -> dict[str, Any]:
+    """The manifest of the checkpoint `npz` (with its `npz_path`), its npz's sha256 checked."""
+    try:
+        manifest = json.loads(npz.with_suffix(".json").read_text())
+        digest = hashlib.sha256(npz.read_bytes()).hexdigest()
+    except (OSError, ValueError) as e:
+        raise DamagedCheckpoint(f"checkpoint {npz} is unreadable ({e})") from None
+    if digest != manifest.get("npz_sha256"):
+        raise DamagedCheckpoint(
+            f"checkpoint {npz} is damaged (sha256 {digest[:12]}..., expected "
+            f"{str(manifest.get('npz_sha256'))[:12]}...)"
+        )
+    return {**manifest, "npz_path": str(npz)}
 
 
 def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
@@ -169,21 +201,23 @@ def _neutral(key: str) -> bool:
     return any(key == n or key.startswith(n + ".") for n in RESULT_NEUTRAL)
 
 
-def result_config(config: dict[str, Any]) -> dict[str, Any]:
-    """The flattened config keys that determine a run's results (an older run's config is
-    migrated first: a key added since, at the value it implied, is the same run)."""
-    flat = _flatten(migrate_saved_config(config))
+def result_config(config: dict[str, Any], *, saved: bool = True) -> dict[str, Any]:
+    """The flattened config keys that determine a run's results. A `saved` config (an older
+    run's) is migrated first: a key added since, at the value it implied, is the same run;
+    today's config (`saved=False`) needs no migration."""
+    flat = _flatten(migrate_saved_config(config) if saved else config)
     return {k: v for k, v in flat.items() if not _neutral(k)}
 
 
-def config_hash(config: dict[str, Any]) -> str:
-    canonical = json.dumps(result_config(config), sort_keys=True, default=str)
+def config_hash(config: dict[str, Any], *, saved: bool = True) -> str:
+    canonical = json.dumps(result_config(config, saved=saved), sort_keys=True, default=str)
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
 def config_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """'key: old -> new' for every result-changing key that differs."""
-    a, b = result_config(old), result_config(new)
+    """'key: old -> new' for every result-changing key that differs between a saved config
+    and today's."""
+    a, b = result_config(old), result_config(new, saved=False)
     missing = object()
     return [
         f"{key}: {a.get(key, missing)!r} -> {b.get(key, missing)!r}".replace(

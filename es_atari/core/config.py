@@ -18,47 +18,20 @@ import shlex
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
+from es_atari.core import kinds
+from es_atari.core.runlog import CONFIG_DIR
 from es_atari.core.strategy import ESParams
-
-if TYPE_CHECKING:
-    pass
-
-# How a generation's episodes start (the training loop's choice, not the ES core's): a no-op
-# draw per member, or one per antithetic pair.
-PAIR_STARTS = ("independent", "shared")
 
 
 class ConfigError(ValueError):
     """An invalid configuration value; the message is one line, fit to show the user."""
-
-
-@dataclass
-class EnvConfig:
-    frame_skip: int = MISSING
-    noop_max: int = MISSING
-    screen_size: int = MISSING
-    frame_stack: int = MISSING
-    fire_reset: bool = MISSING
-    max_episode_frames: int = MISSING
-    repeat_action_probability: float = MISSING
-
-
-@dataclass
-class PolicyConfig:
-    name: str = MISSING
-    padding: str = MISSING
-    vbn_epsilon: float = MISSING
-    reference_batch_size: int = MISSING
-    reference_keep_prob: float = MISSING
-    forward: str = MISSING
-    refresh_every: int = MISSING
 
 
 @dataclass
@@ -92,11 +65,6 @@ class ESCoreConfig:
     eval_episodes: int = MISSING
     episode_cap: EpisodeCapConfig = field(default_factory=EpisodeCapConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
-
-
-@dataclass
-class ESConfig(ESCoreConfig):
-    pair_starts: str = MISSING
 
 
 @dataclass
@@ -139,55 +107,12 @@ class ResumeConfig:
     allow_config_change: bool = False  # resume even if result-changing keys differ
 
 
-# --- MuJoCo (Table 1): env=mujoco policy=mlp es=mujoco ---------------------------------------
-
-MUJOCO = "mujoco"  # env.kind of a MuJoCo run
-# What to pass for a MuJoCo run, named in the refusal of a mixed config.
-# conf/budget/: the budgets written for one kind, whose es.* values would not fit the other
-ATARI_BUDGETS = ("smoke", "local", "survey", "paper")
-MUJOCO_BUDGETS = ("table1", "mujoco_smoke")
-MUJOCO_GROUPS = f"env=mujoco policy=mlp es=mujoco and a MuJoCo budget ({', '.join(MUJOCO_BUDGETS)})"
-
-
-@dataclass
-class MujocoEnvConfig:
-    kind: str = MUJOCO  # saved in config.yaml: how the analysis tells a MuJoCo run
-    max_episode_steps: int | None = None  # None: the env's own limit (1000 for all six)
-    clip_actions: bool = MISSING
-
-
-@dataclass
-class MLPPolicyConfig:
-    name: str = MISSING
-    hidden: list[int] = field(default_factory=lambda: [64, 64])
-    ac_bins: str | None = None  # None: the task's own (es_atari/mujoco/env.py TASKS)
-    ac_noise_std: float = MISSING
-
-
-@dataclass
-class MujocoESConfig(ESCoreConfig):
-    # population: the most training episodes one batch may hold
-    episodes_per_batch: int = MISSING  # a batch ends once it has at least this many episodes
-    timesteps_per_batch: int = MISSING  # ... and at least this many training timesteps
-    wave_episodes: int = MISSING  # episodes dealt per wave (the batch grows by whole waves)
-    calc_obstat_prob: float = MISSING
-
-
-# group -> (option, schema) of the MuJoCo groups (paper §4.1; values: conf/env/mujoco.yaml,
-# conf/policy/mlp.yaml, conf/es/mujoco.yaml), registered as schema/<group>/<option>
-MUJOCO_SCHEMAS: dict[str, tuple[str, type]] = {
-    "env": ("mujoco", MujocoEnvConfig),
-    "policy": ("mlp", MLPPolicyConfig),
-    "es": ("mujoco", MujocoESConfig),
-}
-
-
 @dataclass
 class Config:
     game: str = MISSING
     seed: int = MISSING
-    # Typed by the chosen group option's schema (conf/<group>/<option>.yaml names it): Atari's
-    # EnvConfig, PolicyConfig, ESConfig, or MuJoCo's (below). `kind` says which.
+    # Typed by the chosen group option's schema (conf/<group>/<option>.yaml names it): a kind's
+    # (es_atari/core/kinds.py `Kind.schemas`). env.kind says which kind.
     env: Any = MISSING
     policy: Any = MISSING
     es: Any = MISSING
@@ -198,15 +123,13 @@ class Config:
     resume: ResumeConfig = field(default_factory=ResumeConfig)
 
 
-BACKENDS = ("serial", "pool", "ray")
 # backend.address: what ray.init accepts to join a cluster (its docs, "ray.init")
 RAY_ADDRESS = re.compile(r"auto|ray://\S+|[A-Za-z0-9.\-\[\]:]+:\d{1,5}")
 
 
 def group_schemas() -> dict[str, dict[str, tuple[str, type]]]:
     """kind -> group -> (the option of conf/<group>/ it types, its schema)."""
-    atari = {"env": ("atari", EnvConfig), "policy": ("a3c_ff", PolicyConfig)}
-    return {"atari": {**atari, "es": ("openai", ESConfig)}, MUJOCO: MUJOCO_SCHEMAS}
+    return {name: kinds.get(name).schemas for name in kinds.names()}
 
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -241,35 +164,22 @@ def compose(overrides: Sequence[str] = (), *, with_hydra: bool = False) -> DictC
 
 
 def slug(name: object) -> str:
-    """The resolver `${slug:${game}}`, a directory-safe game name: the ALE id's stem for known
-    games ("Q*Bert" -> "Qbert"), MuJoCo tasks as named."""
-    from es_atari.atari.games import UnknownGameError, resolve_game
-
-    try:
-        return resolve_game(str(name)).slug
-    except UnknownGameError:
-        return re.sub(r"[^A-Za-z0-9]+", "_", str(name)).strip("_") or "game"
+    """The resolver `${slug:${game}}`, a directory-safe game name: the kind's own for a target
+    it knows ("Q*Bert" -> "Qbert"), else the name with runs of other characters as "_"."""
+    found = kinds.find_target(str(name))
+    if found is not None:
+        return found[1].slug
+    return re.sub(r"[^A-Za-z0-9]+", "_", str(name)).strip("_") or "game"
 
 
 def per_game(table: Any, game: str) -> int:
     """The resolver `${per_game:${budget.per_game},${game}}`: a budget's frames for this game,
     by its canonical name (conf/budget/table1.yaml: timesteps per MuJoCo task)."""
-    from es_atari.mujoco.env import task
-
-    try:
-        name = task(game).name
-    except KeyError:
-        name = str(game)
+    found = kinds.find_target(str(game))
+    name = found[1].name if found is not None else str(game)
     if name not in table:
         raise ConfigError(f"game={game!r} has no budget.per_game entry; valid: {', '.join(table)}")
     return int(table[name])
-
-
-def kind(config: Any) -> str:
-    """Which pipeline a config (or a saved config's dict) runs: "atari" or "mujoco"."""
-    env = config.get("env", {}) if isinstance(config, dict) else config.env
-    value = env.get("kind") if isinstance(env, dict) else getattr(env, "kind", None)
-    return str(value or "atari")  # Atari's EnvConfig has no `kind`: every older run is Atari
 
 
 def to_config(cfg: DictConfig) -> Config:
@@ -303,11 +213,9 @@ def es_params(config: Config) -> ESParams:
     )
 
 
-# How the schema changed since run directories were first written, so that an old run's saved
-# config still loads, compares and resumes (it is migrated on load, never refused for its age):
-# result-changing keys added later, with the value those older runs used implicitly, and keys
-# removed since.
-KEYS_ADDED_LATER: dict[str, Any] = {"es.pair_starts": "independent"}
+# Keys removed from the schema since run directories were first written (a kind's result-changing
+# keys added later are its `Kind.keys_added_later`), so that an old run's saved config still
+# loads, compares and resumes: it is migrated on load, never refused for its age.
 KEYS_REMOVED: tuple[str, ...] = ()  # backend.address was removed, then came back with ray
 DEFAULTS_FILE = Path(__file__).resolve().parents[2] / "conf" / "config.yaml"
 
@@ -315,8 +223,7 @@ DEFAULTS_FILE = Path(__file__).resolve().parents[2] / "conf" / "config.yaml"
 def migrate_saved_config(saved: Any) -> dict[str, Any]:
     """An older run directory's saved config in today's shape (a new dict)."""
     out: dict[str, Any] = copy.deepcopy(saved)
-    added = KEYS_ADDED_LATER if kind(out) == "atari" else {}  # Atari's history, not MuJoCo's
-    for dotted, value in added.items():
+    for dotted, value in kinds.of(out).keys_added_later.items():
         *parents, leaf = dotted.split(".")
         node = out
         for key in parents:
@@ -345,9 +252,9 @@ def _neutral_defaults() -> dict[str, Any]:
 
 def load_run_config(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """The typed config a run directory saved (migrated), with dotted overrides applied."""
-    saved = OmegaConf.to_container(OmegaConf.load(Path(run_dir) / ".hydra" / "config.yaml"))
+    saved = OmegaConf.to_container(OmegaConf.load(Path(run_dir) / CONFIG_DIR / "config.yaml"))
     schema = OmegaConf.structured(Config)
-    for group, (_, node) in group_schemas()[kind(saved)].items():
+    for group, (_, node) in kinds.of(saved).schemas.items():
         schema[group] = OmegaConf.structured(node)
     merged = OmegaConf.merge(schema, migrate_saved_config(saved), OmegaConf.from_dotlist(overrides))
     return OmegaConf.to_object(merged)  # type: ignore[return-value]

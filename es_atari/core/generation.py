@@ -1,21 +1,31 @@
-"""One generation as the training loop sees it: the results of its evaluate step, computed
-once (`Generation`), and what a kind of environment supplies around the loop (`Kind`: Atari's in
-es_atari/atari/kind.py, MuJoCo's in es_atari/mujoco/kind.py)."""
+"""One generation as the training loop sees it: the episodes of its evaluate step as every kind
+reports them (`Episode`, `Result`), and their figures computed once (`Generation`)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from es_atari.atari.replica import Result
-from es_atari.core.backends import Backend
-from es_atari.core.checkpoint import DriverState
-from es_atari.core.config import Config
-from es_atari.core.rundir import RunDir
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode in the fields the loop reads, whatever the kind."""
+
+    episode_return: float  # the raw score (Atari) or the undiscounted return (MuJoCo)
+    steps: int  # agent steps chosen by the policy (MuJoCo: env steps, the timesteps)
+    frames: int  # Atari: every emulated frame, no-ops and FIRE at reset included; MuJoCo: steps
+    truncated: bool  # stopped by a step or frame cap, not by the game or the env
+
+
+class Result(Protocol):
+    """What a replica returns for one task (a kind's result type may carry more)."""
+
+    @property
+    def episode(self) -> Episode: ...
+    @property
+    def seconds(self) -> float: ...  # the replica's time on the task
 
 
 class NonFiniteError(RuntimeError):
@@ -66,20 +76,3 @@ class Generation:
     @property
     def pairs(self) -> int:
         return len(self.population) // 2
-
-
-class Kind(Protocol):
-    """What differs between Atari and MuJoCo: the policy's size, what a run writes once before
-    its replicas start, a replica factory (from the seed or a checkpoint manifest), `play` (the
-    evaluate step) and what the evaluation reads at the end (the loop around them does not)."""
-
-    play: Callable[..., Generation]  # (config, backend, generation, indices, cap, driver)
-
-    def num_params(self, config: Config, game: Any) -> int: ...
-    def prepare(self, config: Config, game: Any, run: RunDir, n: int, workers: int) -> None: ...
-    def replica_factory(
-        self, config: Config, game: Any, run_dir: Path, resume: dict[str, Any] | None
-    ) -> Callable[[], Any]: ...
-    def finish(
-        self, backend: Backend, run: RunDir, driver: DriverState, config: Config
-    ) -> None: ...

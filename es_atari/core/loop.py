@@ -13,9 +13,9 @@ depend on its config only, never on the number of workers or on where it was sto
 resumed. The run directory's lifecycle (new, resumed, refused, status, signals) is
 es_atari/core/rundir.py.
 
-The loop is the same for Atari and for MuJoCo (Table 1); what differs between them, the
-replicas and the evaluate step among it, is a `Kind` (es_atari/core/generation.py): Atari's in
-es_atari/atari/kind.py, MuJoCo's in es_atari/mujoco/kind.py, chosen by the config's env group.
+The loop knows no environment: what differs between kinds, the replicas and the evaluate step
+among it, is the config's `Kind` (es_atari/core/kinds.py; Atari's is es_atari/atari/kind.py,
+MuJoCo's es_atari/mujoco/kind.py), chosen by its env group.
 """
 
 from __future__ import annotations
@@ -33,18 +33,16 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from es_atari.atari.kind import ATARI
-from es_atari.core import checkpoint, rundir, runlog, strategy, tensorboard
+from es_atari.core import checkpoint, kinds, rundir, runlog, strategy, tensorboard
 from es_atari.core.backends import Backend, CapacityError, WorkerError, make_backend
-from es_atari.core.backends.recovery import checkpoint_restart
 from es_atari.core.checkpoint import DriverState
-from es_atari.core.config import Config, default_workers, es_params, kind, to_config
-from es_atari.core.generation import Generation, Kind, NonFiniteError
+from es_atari.core.config import Config, default_workers, es_params, to_config
+from es_atari.core.generation import Generation, NonFiniteError
+from es_atari.core.kinds import Kind
 from es_atari.core.noise import NoiseTableError, verify_table
 from es_atari.core.progress import Budget, budget_line
 from es_atari.core.rundir import Interrupted, RunDir, TrainingStopped
 from es_atari.core.validation import validate
-from es_atari.mujoco.kind import MUJOCO
 
 log = logging.getLogger("es_atari")
 
@@ -53,29 +51,25 @@ class ReplicaDivergenceError(RuntimeError):
     """Replicas disagree on theta after an update: Algorithm 2's premise is broken."""
 
 
-def kind_of(config: Config) -> Kind:
-    return MUJOCO if kind(config) == "mujoco" else ATARI
-
-
 def train(cfg: DictConfig, run_dir: Path, hydra_files: dict[str, str] | None = None) -> Path:
     """Train (or resume) one game as configured, in `run_dir`; evaluate it. Returns `run_dir`."""
     config = to_config(cfg)
     game = validate(config)  # ConfigError before anything is written
-    pipeline = kind_of(config)
-    n_params = pipeline.num_params(config, game)
+    kind = kinds.of(config)
+    n_params = kind.num_params(config, game)
     hydra_files = hydra_files or {"config.yaml": OmegaConf.to_yaml(cfg, resolve=True)}
     with runlog.exclusive(run_dir):
         run = rundir.open_run(run_dir, config, hydra_files, n_params)
         if run is not None:
             with run.outcome_recorded(), rundir.stop_signals() as stop:
-                _train(config, pipeline, game, n_params, run, stop)
+                _train(config, kind, game, n_params, run, stop)
         if config.evaluate.at_end and (run or not (run_dir / runlog.EVAL_FILE).exists()):
             _evaluate(run_dir)
     return run_dir
 
 
 def _train(
-    config: Config, pipeline: Kind, game: Any, n_params: int, run: RunDir, stop: dict[str, int]
+    config: Config, kind: Kind, game: Any, n_params: int, run: RunDir, stop: dict[str, int]
 ) -> None:
     noise, be = config.es.noise, config.backend
     started = time.perf_counter()
@@ -86,16 +80,16 @@ def _train(
     seconds = time.perf_counter() - started
     log.info("noise table: %s values from seed %d (%.1fs)", f"{noise.size:,}", noise.seed, seconds)
     workers = {"serial": 1, "ray": be.actors}.get(be.name, be.workers or default_workers())
-    pipeline.prepare(config, game, run, n_params, workers)
+    kind.prepare(config, game, run, n_params, workers)
 
     driver = DriverState(**run.resume["driver"]) if run.resume else DriverState()
     if not run.resume:
         driver.episode_cap = config.es.episode_cap.initial
-    factory = pipeline.replica_factory(config, game, run.path, run.resume)
+    factory = kind.replica_factory(config, game, run.path, run.resume)
     # A replacement for a worker that dies starts from the newest checkpoint, as a resume does
     # (es_atari/core/backends/recovery.py); a Ray node finds or builds the table, checked as here.
     restart = functools.partial(
-        checkpoint_restart, functools.partial(pipeline.replica_factory, config, game, run.path)
+        checkpoint.restart_point, functools.partial(kind.replica_factory, config, game, run.path)
     )
     node_setup = functools.partial(verify_table, noise.cache_dir, noise.size, noise.seed, checksum)
     try:
@@ -119,8 +113,8 @@ def _train(
                 driver.generation,
                 shas[0][:12],
             )
-            run_generations(config, n_params, backend, run, driver, stop, pipeline.play)
-            pipeline.finish(backend, run, driver, config)
+            run_generations(config, n_params, backend, run, driver, stop, kind.play)
+            kind.finish(backend, run, driver, config)
         finally:
             backend.close()
     except CapacityError as e:  # the same command would be refused again: no "Continue with"
@@ -152,7 +146,8 @@ def run_generations(
         # The initial state too: a run killed before its first due checkpoint (a preempted
         # job, a machine that stops) is then continued, not refused for its logged rows.
         _checkpoint(backend, run, driver, config)
-    while not rundir.budget_met(driver.generation, driver.frames, config):
+    budget = Budget.of(config)
+    while not budget.met(driver.generation, driver.frames):
         generation, cap, started = driver.generation, driver.episode_cap, time.perf_counter()
         indices = strategy.ask(params, generation, noise_size, n_params)  # ask
         done = play(config, backend, generation, indices, cap, driver)  # evaluate
@@ -173,7 +168,7 @@ def run_generations(
         progress.append(row)
         _log_generation(row, config)
         run.set_status(generation=generation, frames=driver.frames)
-        done_all = rundir.budget_met(driver.generation, driver.frames, config)
+        done_all = budget.met(driver.generation, driver.frames)
         if driver.generation % config.checkpoint.every == 0 or stop or done_all:
             _checkpoint(backend, run, driver, config)
         if stop:
@@ -269,7 +264,7 @@ def _log_generation(row: dict[str, Any], config: Config) -> None:
 
 
 def _evaluate(run_dir: Path) -> None:
-    from es_atari.evaluate import evaluate_run
+    from es_atari.core.evaluation import evaluate_run
 
     report = evaluate_run(run_dir)
     log.info(

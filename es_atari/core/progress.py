@@ -1,9 +1,9 @@
 """How far a run (or an evaluation, or a sweep) has got, and when it will be done.
 
-A run's budget is met at `budget.frames` training frames or, when `budget.generations` is set, at
-that many generations, whichever comes first (es_atari/core/rundir.py `budget_met`). The share done is
-the larger of the two shares, and the time left is extrapolated from what was measured: the
-training frames per second of the run so far for a frame budget, its seconds per generation for
+A run's budget is met at `budget.frames` training frames or, when `budget.generations` is set,
+at that many generations, whichever comes first (`Budget.met`). The share done is the larger
+of the two shares, and the time left is extrapolated from what was measured: the training
+frames per second of the run so far for a frame budget, its seconds per generation for
 a generation budget (a generation's frames vary with the episode cap, its time less so).
 """
 
@@ -22,6 +22,13 @@ class Budget:
     def of(cls, config: object) -> Budget:
         budget = config.budget  # type: ignore[attr-defined]
         return cls(int(budget.frames), budget.generations)
+
+    def met(self, generations_done: int, frames: int) -> bool:
+        """Whether a run that has done this much has nothing left to do (a larger budget
+        extends a finished run from its last checkpoint)."""
+        return frames >= self.frames or (
+            self.generations is not None and generations_done >= self.generations
+        )
 
 
 @dataclass(frozen=True)

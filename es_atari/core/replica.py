@@ -6,6 +6,7 @@ environment, a policy and the episode a task plays.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -16,6 +17,20 @@ from es_atari.core.config import Config, es_params
 from es_atari.core.noise import NoiseTable
 
 EVAL_MEMBER = -1  # a task whose member is EVAL_MEMBER plays the unperturbed theta
+
+
+@dataclass(frozen=True)
+class MemberTask:
+    """What every kind's task names: a population member of a generation and its noise; a
+    kind's task adds how its episode starts and ends."""
+
+    generation: int
+    member: int  # 0..2n-1 (pair member // 2; + for even, - for odd) or EVAL_MEMBER
+    noise_index: int  # where the pair's eps starts in the noise table (unused for EVAL_MEMBER)
+
+    @property
+    def sign(self) -> int:
+        return 0 if self.member == EVAL_MEMBER else 1 - 2 * (self.member % 2)
 
 
 class Closable(Protocol):

@@ -35,8 +35,9 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from es_atari.core import checkpoint, runlog
+from es_atari.core import checkpoint, kinds, runlog
 from es_atari.core.config import Config, hydra_value, migrate_saved_config
+from es_atari.core.progress import Budget
 
 log = logging.getLogger("es_atari")
 
@@ -177,8 +178,8 @@ def open_run(
     status_path = run_dir / runlog.STATUS_FILE
     status = runlog.read_json(status_path) if status_path.exists() else {}
     status.setdefault("started", time.time())
-    if status.get("state") == "finished" and budget_met(
-        status.get("generation", -1) + 1, status.get("frames", 0), config
+    if status.get("state") == "finished" and Budget.of(config).met(
+        status.get("generation", -1) + 1, status.get("frames", 0)
     ):
         log.info("%s: already finished at %s frames; not retrained", run_dir, status["frames"])
         return None
@@ -205,23 +206,12 @@ def open_run(
     return run
 
 
-def budget_met(generations_done: int, frames: int, config: Config) -> bool:
-    """Whether a run that has done this much has nothing left to do under the config's budget
-    (a larger budget extends a finished run from its last checkpoint)."""
-    budget = config.budget
-    return frames >= budget.frames or (
-        budget.generations is not None and generations_done >= budget.generations
-    )
-
-
-def write_run_info(run: RunDir, config: Config, game: Any, n_params: int, **extra: Any) -> None:
-    """run.json: what was run, on what, with what (written once, with the VBN batch). `game`:
-    an Atari Game, or the fields that describe a MuJoCo task (a dict)."""
-    fields = (
-        game
-        if isinstance(game, dict)
-        else {"game": game.name, "ale_id": game.ale_id, "n_actions": game.n_actions}
-    )
+def write_run_info(
+    run: RunDir, config: Config, fields: dict[str, Any], n_params: int, **extra: Any
+) -> None:
+    """run.json: what was run, on what, with what (written once, before the replicas start).
+    `fields`: the kind's description of its target (the game and its ALE id, the task and its
+    sizes)."""
     runlog.write_json(
         run.path / runlog.RUN_FILE,
         {
@@ -244,13 +234,8 @@ def _check_writable(run_dir: Path, config: Config, n_params: int) -> None:
     """Refuse, before any training, a directory that cannot hold this run's checkpoints."""
     if (why := runlog.unwritable(run_dir)) is not None:
         raise runlog.RunDirError(f"run directory {run_dir} is not writable: {why}")
-    env, pol = config.env, config.policy
-    batch = (  # the VBN reference batch (none for MuJoCo)
-        getattr(pol, "reference_batch_size", 0)
-        * getattr(env, "frame_stack", 0)
-        * getattr(env, "screen_size", 0) ** 2
-    )
-    per_checkpoint = 3 * 4 * n_params + batch  # theta and Adam's two moments, float32
+    extra = kinds.of(config).checkpoint_bytes(config)  # what the kind stores beside the state
+    per_checkpoint = 3 * 4 * n_params + extra  # theta and Adam's two moments, float32
     needed = (config.checkpoint.keep + 1) * per_checkpoint + 4 * n_params + (64 << 20)
     free = shutil.disk_usage(run_dir).free
     if free < needed:

@@ -10,7 +10,7 @@ renamed over the target, so a reader or a crash never sees half a file):
     vbn_reference.npz     the VBN reference batch (uint8, 128 x 4 x 84 x 84)
     checkpoints/          ckpt-<generation>.npz and .json (es_atari/core/checkpoint.py)
     theta_final.npy       the final parameters (float32), written when training ends
-    eval.json             the Table 2 evaluation (es_atari/evaluate.py); earlier ones are kept
+    eval.json             the final evaluation (es_atari/core/evaluation.py); earlier ones are kept
                           in evaluations/, and eval_episode0.gif is its first episode
 
 The progress.csv schema is PROGRESS_COLUMNS; docs/run-logs.md is generated from it and a test

@@ -18,7 +18,8 @@ class Stream(IntEnum):
     REFERENCE_BATCH = 1  # random play for the VBN reference batch
     NOOPS = 2  # per generation: the no-op count at reset of every training episode
     EVALUATION = 3  # the Table 2 evaluation's no-op counts (MuJoCo: each episode's env seed)
-    # Per generation and task, a MuJoCo rollout's draws in es_atari/mujoco/env.py run_episode's order:
+    # Per generation and task, a MuJoCo rollout's draws in es_atari/mujoco/env.py run_episode's
+    # order:
     # whether it records observation statistics (p = es.calc_obstat_prob, the reference's
     # calc_obstat_prob 0.01), its env seed, then its action noise.
     ROLLOUT = 4

@@ -10,6 +10,7 @@ libraries' own switches are set by `pin_threads`, in every process that plays ep
 from __future__ import annotations
 
 import os
+import sys
 
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
@@ -27,9 +28,9 @@ def single_threaded_children() -> None:
 
 
 def pin_threads() -> None:
-    """torch and OpenCV to one thread each, in the calling process."""
-    import cv2
-    import torch
-
-    torch.set_num_threads(1)
-    cv2.setNumThreads(1)
+    """torch and OpenCV to one thread each in the calling process, if it has loaded them (a
+    worker has, once its factory is unpickled: a MuJoCo worker loads neither)."""
+    if (torch := sys.modules.get("torch")) is not None:
+        torch.set_num_threads(1)
+    if (cv2 := sys.modules.get("cv2")) is not None:
+        cv2.setNumThreads(1)

@@ -1,32 +1,17 @@
 """Every range and cross-field rule of a run's config, checked before any work: one line naming
-the bad value and the valid choices (`ConfigError`), never a traceback. Atari's keys here;
-MuJoCo's below, with the same shared checks (`Checks`)."""
+the bad value and the valid choices (`ConfigError`), never a traceback. The rules every kind
+shares are here (`Checks`); a kind checks its own keys with them (`Kind.validate`)."""
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from es_atari.atari.games import Game, UnknownGameError, resolve_game
-from es_atari.atari.policy import FORWARDS, PADDINGS
-from es_atari.core.config import (
-    ATARI_BUDGETS,
-    BACKENDS,
-    MUJOCO,
-    MUJOCO_BUDGETS,
-    MUJOCO_GROUPS,
-    PAIR_STARTS,
-    RAY_ADDRESS,
-    Config,
-    ConfigError,
-    EvaluateConfig,
-    group_schemas,
-    kind,
-)
+from es_atari.core import kinds
+from es_atari.core.backends import BACKENDS
+from es_atari.core.config import RAY_ADDRESS, Config, ConfigError, EvaluateConfig
+from es_atari.core.kinds import Kind, Target
 from es_atari.core.strategy import EPISODE_CAP_MODES, RANK_TIES
-
-if TYPE_CHECKING:
-    from es_atari.mujoco.env import Task
 
 
 class Checks:
@@ -118,50 +103,22 @@ class Checks:
         self.need(size >= dim, "es.noise.size", size, valid)
 
 
-def validate(cfg: Config) -> Game | Task:
-    """Check every range and cross-field rule; return the resolved game (or MuJoCo task)."""
-    check_kinds(cfg)  # env, policy and es of one kind
-    if kind(cfg) == MUJOCO:
-        return validate_mujoco(cfg)
-    try:
-        game = resolve_game(cfg.game)
-    except UnknownGameError as e:
-        raise ConfigError(str(e)) from None
-
-    c = Checks()
-    need, integer, number = c.need, c.integer, c.number
-    es, env, pol = cfg.es, cfg.env, cfg.policy
-    integer("seed", cfg.seed, 0)
-    c.even("es.population", es.population, "episodes per generation, in antithetic pairs")
-    c.es_core(es)
-    need(es.pair_starts in PAIR_STARTS, "es.pair_starts", es.pair_starts, ", ".join(PAIR_STARTS))
-    integer("env.frame_skip", env.frame_skip, 1)
-    integer("env.noop_max", env.noop_max, 0)
-    integer("env.frame_stack", env.frame_stack, 1)
-    integer("env.max_episode_frames", env.max_episode_frames, 1)
-    need(
-        env.repeat_action_probability == 0.0,
-        "env.repeat_action_probability",
-        env.repeat_action_probability,
-        "0.0 (the paper's protocol; sticky actions break the determinism Algorithm 2 relies on)",
-    )
-    need(
-        env.screen_size == 84, "env.screen_size", env.screen_size, "84 (the A3C FF network's input)"
-    )
-    need(pol.name == "a3c_ff", "policy.name", pol.name, "a3c_ff")
-    need(pol.padding in PADDINGS, "policy.padding", pol.padding, ", ".join(PADDINGS))
-    need(pol.forward in FORWARDS, "policy.forward", pol.forward, ", ".join(FORWARDS))
-    integer("policy.refresh_every", pol.refresh_every, 1)
-    number("policy.vbn_epsilon", pol.vbn_epsilon, "> 0", pol.vbn_epsilon > 0)
-    integer("policy.reference_batch_size", pol.reference_batch_size, 2)
-    keep = pol.reference_keep_prob
-    number("policy.reference_keep_prob", keep, "0 < p <= 1", 0 < keep <= 1)
-    c.run(cfg)
-
-    from es_atari.atari.replica import make_policy
-
-    c.noise_holds(es.noise.size, make_policy(cfg, game.n_actions).num_params, game.name)
-    return game
+def validate(cfg: Config) -> Target:
+    """Check every range and cross-field rule; return the target the run trains on (an Atari
+    game, a MuJoCo task), resolved by its kind."""
+    kind = check_kinds(cfg)  # env, policy and es of one kind
+    target = kind.resolve(cfg.game)  # first: an unknown game says so, with the valid ones
+    checks = Checks()
+    for other in kinds.names():
+        if other != kind.name and cfg.budget.name in kinds.get(other).budgets:
+            valid = f"{', '.join(kind.budgets)} with env={kind.name}"  # its es.* would not fit
+            raise ConfigError(f"budget={cfg.budget.name} is invalid; valid: {valid}")
+    checks.integer("seed", cfg.seed, 0)
+    kind.validate(cfg, checks, target)
+    checks.es_core(cfg.es)
+    checks.run(cfg)
+    checks.noise_holds(cfg.es.noise.size, kind.num_params(cfg, target), target.name)
+    return target
 
 
 def validate_evaluation(ev: EvaluateConfig) -> None:
@@ -180,62 +137,21 @@ def validate_evaluation(ev: EvaluateConfig) -> None:
         )
 
 
-# --- MuJoCo (Table 1) ---------------------------------------------------------------------
-
-
-def check_kinds(cfg: Config) -> None:
+def check_kinds(cfg: Config) -> Kind:
     """policy and es of the env's kind (a MuJoCo env with the A3C FF network cannot run)."""
-    schemas = group_schemas()
-    options = {node: (k, option) for k, gs in schemas.items() for option, node in gs.values()}
+    try:
+        kind = kinds.of(cfg)
+    except KeyError as e:
+        raise ConfigError(str(e.args[0])) from None
+    options = {
+        node: (name, option)
+        for name in kinds.names()
+        for option, node in kinds.get(name).schemas.values()
+    }
     for group in ("policy", "es"):
         found, option = options[type(getattr(cfg, group))]
-        if found != kind(cfg):
-            valid = MUJOCO_GROUPS if found == "atari" else "policy=a3c_ff es=openai"
-            raise ConfigError(f"{group}={option} is invalid with env={kind(cfg)}; valid: {valid}")
-
-
-def validate_mujoco(cfg: Config) -> Task:
-    """Check a MuJoCo run's values (`validate` dispatches here); return its task."""
-    from es_atari.mujoco.env import TASKS, task
-    from es_atari.mujoco.policy import parse_ac_bins
-    from es_atari.mujoco.replica import make_policy
-
-    c = Checks()
-    need, integer, number = c.need, c.integer, c.number
-    try:
-        found = task(cfg.game)
-    except KeyError:
-        valid = f"a MuJoCo task with env=mujoco: {', '.join(TASKS)}"
-        raise ConfigError(f"game={cfg.game!r} is invalid; valid: {valid}") from None
-    if cfg.budget.name in ATARI_BUDGETS:  # it set Atari's population and episode cap
-        valid = f"{', '.join(MUJOCO_BUDGETS)} with env=mujoco"
-        raise ConfigError(f"budget={cfg.budget.name} is invalid; valid: {valid}")
-    env, pol, es = cfg.env, cfg.policy, cfg.es
-    integer("seed", cfg.seed, 0)
-    need(env.kind == MUJOCO, "env.kind", env.kind, MUJOCO)
-    if env.max_episode_steps is not None:
-        integer("env.max_episode_steps", env.max_episode_steps, 1)
-    need(pol.name == "mlp", "policy.name", pol.name, "mlp")
-    need(
-        len(pol.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in pol.hidden),
-        "policy.hidden",
-        list(pol.hidden),
-        "a non-empty list of integers >= 1",
-    )
-    try:
-        parse_ac_bins(pol.ac_bins)
-    except ValueError:
-        need(False, "policy.ac_bins", pol.ac_bins, "null (the task's own), continuous:, uniform:K")
-    noise_std = pol.ac_noise_std
-    number("policy.ac_noise_std", noise_std, ">= 0", noise_std >= 0)
-
-    c.even("es.population", es.population, "the most training episodes a batch may hold")
-    integer("es.episodes_per_batch", es.episodes_per_batch, 1, es.population)
-    integer("es.timesteps_per_batch", es.timesteps_per_batch, 1)
-    c.even("es.wave_episodes", es.wave_episodes, "whole antithetic pairs per wave")
-    c.es_core(es)
-    p = es.calc_obstat_prob
-    number("es.calc_obstat_prob", p, "0 <= p <= 1", 0 <= p <= 1)
-    c.run(cfg)
-    c.noise_holds(es.noise.size, make_policy(cfg, found).num_params, found.name)
-    return found
+        if found != kind.name:
+            raise ConfigError(
+                f"{group}={option} is invalid with env={kind.name}; valid: {kind.groups}"
+            )
+    return kind

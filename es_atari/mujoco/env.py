@@ -1,17 +1,12 @@
-"""The six MuJoCo tasks of the paper's Table 1, a thin env wrapper and the episode runner.
-
-Paper §4.1 (arXiv:1703.03864) compares ES to TRPO on HalfCheetah, Hopper, InvertedDoublePendulum,
-InvertedPendulum, Swimmer and Walker2d (gym ``-v1`` on MuJoCo 1.31 in 2017); here they are
-gymnasium's ``-v5`` versions (docs/mujoco.md lists what differs and why it matters for scores).
-Actions are binned (``uniform:10``) for Hopper and Swimmer and continuous elsewhere, the only
-per-task switch the paper makes.
+"""A thin wrapper of a gymnasium MuJoCo env (es_atari/mujoco/tasks.py names the tasks), and the
+episode runner.
 
 The rollout follows the reference code, openai/evolution-strategies-starter
 (``es_distributed/policies.py``, ``Policy.rollout``; ``es_distributed/es.py``,
 ``rollout_and_update_ob_stat``):
 
 * an episode lasts until the env terminates or the step cap (the env's own limit, 1000 steps for
-  all six tasks; ``episode_cutoff_mode: env_default`` in ``configurations/humanoid.json``);
+  every task here; ``episode_cutoff_mode: env_default`` in ``configurations/humanoid.json``);
 * the policy's action gets ``N(0, action_noise**2)`` noise per component on training rollouts
   (``ac_noise_std`` 0.01); evaluation rollouts pass ``action_noise=0``;
 * with probability ``record_prob`` (``calc_obstat_prob`` 0.01), decided once per episode before
@@ -19,8 +14,8 @@ The rollout follows the reference code, openai/evolution-strategies-starter
   the final, post-termination observation) are returned as an exact ``ObStat`` increment;
 * the return is the undiscounted sum of rewards; steps count every ``env.step`` call exactly.
 
-Independent of the Atari code: it needs numpy, gymnasium[mujoco] and the two sibling modules
-``es_atari.mujoco.policy`` and ``es_atari.mujoco.obstat`` only.
+It needs numpy, gymnasium[mujoco] and its siblings ``es_atari.mujoco.policy``,
+``es_atari.mujoco.obstat`` and ``es_atari.mujoco.tasks`` only.
 """
 
 from __future__ import annotations
@@ -32,42 +27,10 @@ import numpy as np
 
 from es_atari.mujoco.obstat import ObNorm, ObStat
 from es_atari.mujoco.policy import MLP
+from es_atari.mujoco.tasks import task
 
 if TYPE_CHECKING:
     from numpy.random import Generator
-
-
-@dataclass(frozen=True)
-class Task:
-    """One Table 1 task: the paper's name, the gymnasium id and the action mode."""
-
-    name: str
-    env_id: str
-    ac_bins: str  # the reference's policy arg: "continuous:" or "uniform:10"
-
-
-# Paper §4.1: actions discretised into 10 bins per component for Hopper and Swimmer only.
-TASKS: dict[str, Task] = {
-    t.name: t
-    for t in (
-        Task("HalfCheetah", "HalfCheetah-v5", "continuous:"),
-        Task("Hopper", "Hopper-v5", "uniform:10"),
-        Task("Humanoid", "Humanoid-v5", "continuous:"),
-        Task("InvertedDoublePendulum", "InvertedDoublePendulum-v5", "continuous:"),
-        Task("InvertedPendulum", "InvertedPendulum-v5", "continuous:"),
-        Task("Swimmer", "Swimmer-v5", "uniform:10"),
-        Task("Walker2d", "Walker2d-v5", "continuous:"),
-    )
-}
-
-
-def task(name: str) -> Task:
-    """A task by paper name ("Hopper") or gymnasium id ("Hopper-v5"), case-insensitive."""
-    key = name.lower().removesuffix("-v5")
-    for t in TASKS.values():
-        if key == t.name.lower():
-            return t
-    raise KeyError(f"unknown MuJoCo task {name!r}; known: {', '.join(TASKS)}")
 
 
 class MujocoEnv:
@@ -227,108 +190,3 @@ def run_episode(
         truncated=not env.terminated,
         obstat=inc,
     )
-
-
-# --- throughput measurement (docs/mujoco.md, "Steps per second") -------------------------------
-
-
-@dataclass(frozen=True)
-class StepRate:
-    """Steps per second of one task in one process (docs/mujoco.md, "Steps per second")."""
-
-    task: str
-    bare: float  # gym.make(env_id).step with uniform random actions; resets not timed
-    policy: float  # MLP forward + obs normalisation + noise + wrapper step; resets not timed
-    rollout: float  # run_episode end to end: the policy column plus resets, as training runs
-    rollout_cpu: float  # the same loop per second of this process's CPU time (load-independent)
-
-
-def bare_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> float:
-    """Steps/s of ``gym.make(env_id).step`` with uniform random actions from
-    ``default_rng(seed)`` for about ``seconds`` (TimeLimit, order enforcing and the passive
-    checker included, as any gymnasium user gets them); only the ``env.step`` calls are timed."""
-    import time
-
-    import gymnasium as gym
-
-    clock = time.perf_counter
-    rng = np.random.default_rng(seed)
-    env = gym.make(task(name).env_id)
-    low, high = env.action_space.low, env.action_space.high
-    env.reset(seed=seed)
-    n, busy, start = 0, 0.0, clock()
-    while clock() - start < seconds:
-        a = rng.uniform(low, high)
-        t0 = clock()
-        _, _, term, trunc, _ = env.step(a)
-        busy += clock() - t0
-        n += 1
-        if term or trunc:
-            env.reset(seed=int(rng.integers(2**31)))
-    env.close()
-    return n / busy
-
-
-def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRate:
-    """Time about ``seconds`` of each of the three loops of ``StepRate`` for one task.
-
-    Bare: ``bare_step_rate``. Policy: the body of ``run_episode`` (``MLP.act`` on a
-    fresh normc theta with ``ObStat.initial`` normalisation, N(0, 0.01**2) action noise,
-    ``MujocoEnv.step``), again timing steps only. Rollout: whole ``run_episode`` calls, resets
-    and episode set-up included; with the short episodes of an untrained policy this is lower
-    than a trained policy's 1000-step episodes would give. ``rollout_cpu`` divides by the
-    process's CPU time instead of wall time, which other processes on the machine affect less.
-    """
-    import time
-
-    clock = time.perf_counter
-    t = task(name)
-    bare = bare_step_rate(name, seconds, seed)
-    rng = np.random.default_rng(seed)
-
-    with make_env(t.name) as menv:
-        pol = make_policy(menv, t.name)
-        theta = pol.init(seed)
-        norm = ObStat.initial(menv.ob_dim).normalization()
-        act = pol.forward(pol.unflatten(theta), norm)
-        ob = menv.reset(seed)
-        n, busy, start = 0, 0.0, clock()
-        while clock() - start < seconds:
-            t0 = clock()
-            a = act(ob).astype(np.float64)
-            a += 0.01 * rng.standard_normal(a.shape)
-            ob, _, done = menv.step(a)
-            busy += clock() - t0
-            n += 1
-            if done:
-                ob = menv.reset(int(rng.integers(2**31)))
-        with_policy = n / busy
-
-        n, start, cpu0 = 0, clock(), time.process_time()
-        while (elapsed := clock() - start) < seconds:
-            n += run_episode(menv, pol, theta, norm, rng, 0.01).steps
-        rollout = n / elapsed
-        rollout_cpu = n / (time.process_time() - cpu0)
-    return StepRate(t.name, bare, with_policy, rollout, rollout_cpu)
-
-
-def main(argv: list[str] | None = None) -> None:
-    """``python -m es_atari.mujoco.env [seconds]``: print steps/s of the six tasks, one process."""
-    import os
-    import sys
-
-    args = sys.argv[1:] if argv is None else argv
-    seconds = float(args[0]) if args else 2.0
-    print(f"load average before: {os.getloadavg()}")
-    print(f"{'steps/s':<24}{'bare env.step':>14}{'with MLP':>10}{'rollouts':>10}{'per CPU s':>11}")
-    for name in TASKS:
-        r = measure_step_rate(name, seconds)
-        print(
-            f"{r.task:<24}{r.bare:>14,.0f}{r.policy:>10,.0f}{r.rollout:>10,.0f}"
-            f"{r.rollout_cpu:>11,.0f}"
-        )
-    print(f"load average after: {os.getloadavg()}")
-
-
-if __name__ == "__main__":
-    main()

@@ -1,5 +1,6 @@
-"""The MuJoCo kind of the training loop: what es_atari/core/loop.py's `run_generations` (Algorithm 2:
-ask, evaluate, tell, log) calls for env=mujoco, and what surrounds it.
+"""The MuJoCo kind (es_atari/core/kinds.py's `Kind`): what es_atari/core/loop.py's
+`run_generations` (Algorithm 2: ask, evaluate, tell, log) calls for env=mujoco, and what
+surrounds it. Light to import: MuJoCo and the MLP load where a method needs them.
 
 The evaluate step, `play`, is the reference's batch rule made deterministic. ES run_master
 (openai/evolution-strategies-starter, es_distributed/es.py) ends a batch once both at least
@@ -28,29 +29,25 @@ import functools
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from es_atari.core import rundir, runlog
+from es_atari.core import runlog
 from es_atari.core.backends import Backend
 from es_atari.core.checkpoint import DriverState
 from es_atari.core.config import Config
 from es_atari.core.generation import Generation
-from es_atari.core.rundir import RunDir
-from es_atari.mujoco.env import Task
-from es_atari.mujoco.obstat import merge
-from es_atari.mujoco.replica import (
-    EVAL_MEMBER,
-    MujocoReplica,
-    MujocoResult,
-    MujocoSpec,
-    MujocoTask,
-    make_env,
-    make_policy,
-    obstat_of,
-    write_final_obstat,
-)
+from es_atari.core.kinds import EvaluationPlan
+from es_atari.core.replica import EVAL_MEMBER
+from es_atari.core.rundir import RunDir, write_run_info
+from es_atari.core.snapshot import Theta
+from es_atari.mujoco.config import MUJOCO, SCHEMAS
+from es_atari.mujoco.tasks import ControlTask, task
+
+if TYPE_CHECKING:
+    from es_atari.core.validation import Checks
+    from es_atari.mujoco.replica import MujocoReplica, MujocoResult
 
 
 def batch_full(population: list[MujocoResult], config: Config) -> bool:
@@ -69,6 +66,9 @@ def play(
     driver: DriverState,
 ) -> Generation:
     """One generation's rollouts, wave by wave until the batch is full (the module docstring)."""
+    from es_atari.mujoco.obstat import merge
+    from es_atari.mujoco.replica import MujocoTask, obstat_of
+
     es = config.es
     evals = [MujocoTask(generation, EVAL_MEMBER, -1, cap, e) for e in range(es.eval_episodes)]
     population: list[MujocoResult] = []
@@ -97,17 +97,52 @@ def play(
 
 
 class MujocoKind:
-    """The MuJoCo side of es_atari/core/generation.py's `Kind`."""
+    """The MuJoCo side of es_atari/core/kinds.py's `Kind`: the paper's MLP on gymnasium's -v5
+    tasks, the batch in fixed waves, the observation statistics."""
 
+    name = MUJOCO
+    schemas = SCHEMAS
+    budgets = ("table1", "mujoco_smoke", "humanoid")  # conf/budget/ presets for MuJoCo
+    groups = f"env=mujoco policy=mlp es=mujoco and a MuJoCo budget ({', '.join(budgets)})"
+    keys_added_later: ClassVar[dict[str, Any]] = {}
     play = staticmethod(play)
 
     @staticmethod
-    def num_params(config: Config, game: Task) -> int:
+    def find(game: str) -> ControlTask | None:
+        try:
+            return task(game)
+        except KeyError:
+            return None
+
+    @staticmethod
+    def resolve(game: str) -> ControlTask:
+        from es_atari.mujoco.validation import resolve
+
+        return resolve(game)
+
+    @staticmethod
+    def validate(config: Config, checks: Checks, target: ControlTask) -> None:
+        from es_atari.mujoco.validation import validate
+
+        validate(config, checks, target)
+
+    @staticmethod
+    def num_params(config: Config, game: ControlTask) -> int:
+        from es_atari.mujoco.replica import make_policy
+
         return make_policy(config, game).num_params
 
     @staticmethod
-    def prepare(config: Config, game: Task, run: RunDir, n_params: int, workers: int) -> None:
+    def checkpoint_bytes(config: Config) -> int:
+        return 0  # no VBN: the statistics are in the manifest
+
+    @staticmethod
+    def prepare(
+        config: Config, game: ControlTask, run: RunDir, n_params: int, workers: int
+    ) -> None:
         """run.json, once (no VBN batch: the paper uses none for MuJoCo)."""
+        from es_atari.mujoco.replica import make_env, make_policy
+
         if (run.path / runlog.RUN_FILE).exists():
             return
         with make_env(config) as env:
@@ -121,13 +156,15 @@ class MujocoKind:
                 "max_episode_steps": env.max_episode_steps,
             }
         assert policy.num_params == n_params
-        rundir.write_run_info(run, config, fields, n_params, workers=workers)
+        write_run_info(run, config, fields, n_params, workers=workers)
 
     @staticmethod
     def replica_factory(
-        config: Config, game: Task, run_dir: Path, resume: dict[str, Any] | None
+        config: Config, game: ControlTask, run_dir: Path, resume: dict[str, Any] | None
     ) -> Callable[[], MujocoReplica]:
         """Replicas from the seed, or from a checkpoint's manifest (its npz and statistics)."""
+        from es_atari.mujoco.replica import MujocoReplica, MujocoSpec, obstat_of
+
         saved = resume["driver"].get("obstat") if resume else None
         norm = obstat_of(config, saved).normalization()
         npz = resume["npz_path"] if resume else None
@@ -135,8 +172,16 @@ class MujocoKind:
 
     @staticmethod
     def finish(backend: Backend, run: RunDir, driver: DriverState, config: Config) -> None:
+        from es_atari.mujoco.replica import obstat_of, write_final_obstat
+
         backend.call("save_theta", str(run.path / runlog.FINAL_THETA_FILE))
         write_final_obstat(run.path / runlog.OBSTAT_FILE, obstat_of(config, driver.obstat))
+
+    @staticmethod
+    def evaluation(config: Config, run_dir: Path, theta: Theta, out_dir: Path) -> EvaluationPlan:
+        from es_atari.mujoco.evaluation import evaluation_plan
+
+        return evaluation_plan(config, run_dir, theta, out_dir)
 
 
 MUJOCO = MujocoKind()

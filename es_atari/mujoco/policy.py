@@ -6,7 +6,8 @@ virtual batch normalisation for MuJoCo. The details follow the reference
 code, openai/evolution-strategies-starter, ``es_distributed/policies.py`` (``MujocoPolicy``,
 ``bins``) and ``es_distributed/tf_util.py`` (``dense``, ``normc_initializer``):
 
-* input ``clip((obs - ob_mean) / ob_std, -5, 5)``, the running statistics of ``es_atari.mujoco.obstat``;
+* input ``clip((obs - ob_mean) / ob_std, -5, 5)``, the running statistics of
+  ``es_atari.mujoco.obstat``;
 * hidden layers ``tanh(x @ W + b)``; weights normc-initialised with scale 1.0, biases zero;
 * continuous actions: a linear output layer (normc scale 0.01), nothing squashes or clips it;
 * ``uniform:K`` actions: the output layer gives ``ac_dim * K`` logits (normc 0.01), read as

@@ -4,7 +4,7 @@ Each worker process builds its own worker object from the factory (a Replica: th
 seed, the noise table memory-mapped, the VBN batch read from the run directory). Messages are
 pickled by hand so their bytes can be counted: per generation a training worker exchanges a few
 kilobytes, never a parameter vector. Workers are forked from CPython's "forkserver", a server
-process that imported the heavy libraries once (PRELOAD) and did nothing else: a worker inherits
+process that imported the heavy libraries once (`preload`) and did nothing else: a worker inherits
 no torch, emulator or driver state, as a spawned one would, but starts without re-importing
 torch (about 4 s of a core each, for every worker and every replacement). The server starts
 with the first pool of a process and keeps that moment's environment variables for every
@@ -41,8 +41,14 @@ from es_atari.core.backends.recovery import READY, Recovery, Replayed, Restart
 from es_atari.core.threads import pin_threads, single_threaded_children
 
 MESSAGE_KINDS = ("run", "call", "stop")
-# What the fork server imports before it forks any worker; a module not installed is skipped.
-PRELOAD = ["numpy", "torch", "cv2", "numba", "gymnasium", "ale_py"]
+
+
+def preload(factory: Callable[[], Any]) -> list[str]:
+    """What the fork server imports before it forks any worker: numpy and the module that
+    defines the factory's worker, with everything it imports (an Atari replica's: torch, the
+    emulator; a MuJoCo replica's: no torch)."""
+    target = getattr(factory, "func", factory)  # a functools.partial's function
+    return ["numpy", getattr(target, "__module__", "numpy")]
 
 
 def _send(conn: Connection, msg: object) -> int:
@@ -175,7 +181,7 @@ class PoolBackend:
         ):
             multiprocessing.set_start_method("spawn", force=True)
         self._ctx = get_context("forkserver")
-        self._ctx.set_forkserver_preload(PRELOAD)  # once per process: a started server stays
+        self._ctx.set_forkserver_preload(preload(factory))  # once per process: a server stays
         self._recovery = Recovery(factory, max_failures, restart)
         self._workers = [_Worker(i, self._ctx, factory) for i in range(workers)]
         self.workers = workers

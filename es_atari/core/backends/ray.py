@@ -16,8 +16,8 @@ every actor on the node then maps that one file. A node that joins later is set 
 first actor's results are used.
 
 An actor that dies (its process killed or out of memory, or its node gone) is replaced as a pool
-worker is (es_atari/core/backends/recovery.py): Ray restarts nothing by itself (max_restarts=0), as a
-restarted actor would come back at the seed's theta. The replacement's replay is submitted
+worker is (es_atari/core/backends/recovery.py): Ray restarts nothing by itself (max_restarts=0),
+as a restarted actor would come back at the seed's theta. The replacement's replay is submitted
 right behind its construction and its first task behind the replay (an actor runs its calls in
 order), and its replayed answers are checked before any result of it is used.
 """

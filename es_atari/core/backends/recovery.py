@@ -6,8 +6,8 @@ the state the others are in. That state is the product of the broadcasts the wor
 (Algorithm 2's `tell`: each replica applies every update itself), so a replacement is built by
 the current *restart factory* and then replays, in order, the broadcasts made since that factory
 was set. For training, the restart factory is "a replica from the run's newest checkpoint"
-(`checkpoint_restart`), set again after every checkpoint, so the replay is at most
-`checkpoint.every` updates of scalars: indices and returns, never a parameter vector.
+(es_atari/core/checkpoint.py `restart_point`), set again after every checkpoint, so the replay
+is at most `checkpoint.every` updates of scalars: indices and returns, never a parameter vector.
 
 Why replay rather than copy a live replica's theta and Adam moments: the replay keeps "no
 parameter vector crosses a process boundary" true without exception, needs nothing from a live
@@ -24,13 +24,10 @@ the backend gives up with the last death's one-line message.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 import pickle
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from es_atari.core.backends import WorkerDied, WorkerError
@@ -119,26 +116,3 @@ class Recovery:
             self.failures,
             self.max_failures,
         )
-
-
-def checkpoint_restart(
-    replica_factory: Callable[[dict[str, Any]], Callable[[], Any]],
-    method: str,
-    args: tuple[Any, ...],
-) -> Callable[[], Callable[[], Any]] | None:
-    """Training's Restart. Once replica 0 has written a checkpoint (save_checkpoint(npz)), a
-    replacement is built from it: by `replica_factory(manifest)`, the way a resumed run builds
-    its replicas, with the manifest the driver writes beside the npz right after the call (it
-    holds what the driver keeps, such as MuJoCo's observation statistics). The npz is checked
-    against the manifest's sha256 first: a replacement never starts from a damaged file."""
-    if method != "save_checkpoint":
-        return None
-    npz = Path(args[0])
-
-    def point() -> Callable[[], Any]:
-        manifest = json.loads(npz.with_suffix(".json").read_text())
-        if hashlib.sha256(npz.read_bytes()).hexdigest() != manifest.get("npz_sha256"):
-            raise WorkerError(f"checkpoint {npz} is damaged: no replacement can start from it")
-        return replica_factory({**manifest, "npz_path": str(npz)})
-
-    return point

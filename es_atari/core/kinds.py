@@ -1,0 +1,143 @@
+"""What a kind of environment gives the core, and where the core finds it.
+
+The core (es_atari/core/) runs Algorithm 2 for any kind: the loop, the ES strategy, the
+backends and the run directory never name Atari or MuJoCo. Everything that differs between
+kinds is a `Kind`: its config schemas and validation, the target a run trains on (an Atari
+game, a MuJoCo task), the replicas and the evaluate step, what a run writes once, the
+evaluation at the end and its report. A kind is a package (es_atari/atari/, es_atari/mujoco/)
+with one `Kind` object, registered by es_atari/kinds.py as "module:attribute", so that
+importing the core imports no kind and a MuJoCo worker never loads the Atari stack.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from es_atari.core.backends import Backend
+    from es_atari.core.checkpoint import DriverState
+    from es_atari.core.config import Config
+    from es_atari.core.generation import Generation
+    from es_atari.core.rundir import RunDir
+    from es_atari.core.snapshot import Theta
+    from es_atari.core.validation import Checks
+
+
+class Target(Protocol):
+    """What a run trains on (an Atari game, a MuJoCo task): its canonical name and the
+    directory-safe name sweeps use."""
+
+    name: str
+    slug: str
+
+
+@dataclass(frozen=True)
+class EvaluationPlan:
+    """A kind's evaluation of one theta: the workers (a backend's factory), their tasks, the
+    unit its progress counts ("frames", "timesteps") and the report built from the results."""
+
+    factory: Callable[[], Any]
+    tasks: list[Any]
+    unit: str
+    report: Callable[[list[dict[str, Any]], str], dict[str, Any]]  # (results, theta sha256)
+
+
+class Kind(Protocol):
+    """One kind of environment, as the core and the tools see it."""
+
+    name: str  # env.kind in a config
+    # group -> (the option of conf/<group>/ this kind's schema types, the schema dataclass)
+    schemas: dict[str, tuple[str, type]]
+    budgets: tuple[str, ...]  # conf/budget/ presets written for this kind
+    groups: str  # what to pass on the command line for this kind, for error messages
+    # result-changing keys added since this kind's first runs, with the value they used then
+    keys_added_later: dict[str, Any]
+
+    def find(self, game: str) -> Target | None:
+        """The target `game` names (any spelling the kind accepts), or None."""
+
+    def resolve(self, game: str) -> Target:
+        """The target `game` names; a ConfigError naming the valid ones if none."""
+
+    def validate(self, config: Config, checks: Checks, target: Any) -> None:
+        """Check the kind's keys with `checks` (ConfigError on the first bad one)."""
+
+    def num_params(self, config: Config, target: Any) -> int: ...
+
+    def checkpoint_bytes(self, config: Config) -> int:
+        """What a checkpoint holds beside theta and Adam's moments (Atari: the VBN batch)."""
+
+    def prepare(self, config: Config, target: Any, run: RunDir, n: int, workers: int) -> None:
+        """What a new run writes before its replicas start (run.json, Atari's VBN batch)."""
+
+    def replica_factory(
+        self, config: Config, target: Any, run_dir: Path, resume: dict[str, Any] | None
+    ) -> Callable[[], Any]: ...
+
+    def play(
+        self,
+        config: Config,
+        backend: Backend,
+        generation: int,
+        indices: Any,
+        cap: int,
+        driver: DriverState,
+    ) -> Generation:
+        """Algorithm 2's evaluate step: the generation's episodes, played by `backend`."""
+
+    def finish(self, backend: Backend, run: RunDir, driver: DriverState, config: Config) -> None:
+        """What a finished run writes: the final theta and what it is played with."""
+
+    def evaluation(
+        self, config: Config, run_dir: Path, theta: Theta, out_dir: Path
+    ) -> EvaluationPlan: ...
+
+
+_REGISTERED: dict[str, str] = {}
+DEFAULT: list[str] = []  # the kind of a saved config without env.kind (set by es_atari/kinds.py)
+
+
+def register(name: str, target: str, *, default: bool = False) -> None:
+    """Register a kind by name as "module:attribute", imported on first use."""
+    _REGISTERED[name] = target
+    if default:
+        DEFAULT[:] = [name]
+
+
+def names() -> tuple[str, ...]:
+    return tuple(_REGISTERED)
+
+
+@functools.cache
+def get(name: str) -> Kind:
+    """The kind registered as `name`; a KeyError names the registered ones."""
+    if name not in _REGISTERED:
+        raise KeyError(f"env.kind={name!r} is invalid; valid: {', '.join(_REGISTERED)}")
+    module, _, attribute = _REGISTERED[name].partition(":")
+    return getattr(importlib.import_module(module), attribute)  # type: ignore[no-any-return]
+
+
+def kind_name(config: Any) -> str:
+    """The kind a config (or a saved config's dict) runs: its env.kind, or the default kind for
+    configs written before env.kind existed."""
+    env = config.get("env", {}) if isinstance(config, dict) else config.env
+    value = env.get("kind") if isinstance(env, dict) else getattr(env, "kind", None)
+    return str(value or DEFAULT[0])
+
+
+def of(config: Any) -> Kind:
+    return get(kind_name(config))
+
+
+def find_target(game: str) -> tuple[Kind, Target] | None:
+    """The first registered kind that knows `game`, and its target."""
+    for name in _REGISTERED:
+        kind = get(name)
+        if (target := kind.find(game)) is not None:
+            return kind, target
+    return None

@@ -1,0 +1,133 @@
+"""The evaluation of a finished MuJoCo run (`python -m es_atari.evaluate RUN_DIR`): theta, no
+parameter or action noise, normalised by the statistics it goes with (obstat_final.json, or the
+checkpoint's), `evaluate.episodes` episodes to the env's step limit, each from an env seed of
+the evaluation's own stream."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from es_atari.core import runlog, strategy
+from es_atari.core.config import Config
+from es_atari.core.kinds import EvaluationPlan
+from es_atari.core.snapshot import EvaluationError, Theta, load_theta
+from es_atari.core.streams import Stream, generator
+from es_atari.mujoco.env import run_episode
+from es_atari.mujoco.obstat import ObStat
+from es_atari.mujoco.replica import make_env, make_policy, read_final_norm
+from es_atari.mujoco.tasks import task
+
+
+def evaluation_plan(config: Config, run_dir: Path, theta: Theta, out_dir: Path) -> EvaluationPlan:
+    """The workers, tasks and report of one theta's evaluation (es_atari/evaluate.py plays it)."""
+    if theta.generation is None:
+        if not (run_dir / runlog.OBSTAT_FILE).exists():
+            raise EvaluationError(f"{run_dir} has no {runlog.OBSTAT_FILE}: a MuJoCo theta needs it")
+        factory = functools.partial(MujocoEvaluationWorker, config, str(run_dir))
+    else:
+        if theta.obstat is None:
+            raise EvaluationError(
+                f"checkpoint {theta.generation} of {run_dir} holds no observation statistics"
+            )
+        factory = functools.partial(
+            MujocoEvaluationWorker, config, str(run_dir), str(theta.path), theta.obstat
+        )
+
+    def report(results: list[dict[str, Any]], sha: str) -> dict[str, Any]:
+        out = evaluation_report(config, results, sha)
+        if theta.generation is not None:
+            out["obstat"] = f"{runlog.CHECKPOINT_DIR}/{theta.path.with_suffix('.json').name}"
+        return out
+
+    return EvaluationPlan(factory, evaluation_tasks(config), "timesteps", report)
+
+
+@dataclass(frozen=True)
+class MujocoEvaluationTask:
+    episode: int
+    env_seed: int
+
+
+class MujocoEvaluationWorker:
+    """Plays the final theta (or a checkpoint's: `theta_path` and its `obstat`), noise-free (no
+    parameter or action noise), normalised by the statistics it goes with, to the env's own
+    step limit (a backend's worker)."""
+
+    def __init__(
+        self,
+        config: Config,
+        run_dir: str,
+        theta_path: str | None = None,
+        obstat: dict[str, Any] | None = None,
+    ) -> None:
+        self.config = config
+        self.env = make_env(config)
+        self.policy = make_policy(config, task(config.game), self.env)
+        self.theta = load_theta(Path(theta_path or Path(run_dir) / runlog.FINAL_THETA_FILE))
+        if obstat is None:
+            self.norm = read_final_norm(Path(run_dir))
+        else:
+            self.norm = ObStat.from_dict(obstat).normalization()
+
+    def theta_sha256(self) -> str:
+        return strategy.sha256_of(self.theta)
+
+    def run(self, t: MujocoEvaluationTask) -> dict[str, Any]:
+        rng = np.random.default_rng(0)  # not drawn from: the seed is given, no noise, no record
+        out = run_episode(self.env, self.policy, self.theta, self.norm, rng, seed=t.env_seed)
+        return {
+            "episode": t.episode,
+            "score": out.ret,
+            "env_seed": t.env_seed,
+            "steps": out.steps,
+            "truncated": out.truncated,
+        }
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def evaluation_tasks(config: Config) -> list[MujocoEvaluationTask]:
+    """`evaluate.episodes` episodes, env seeds from the evaluation's own stream."""
+    rng = generator(config.seed, Stream.EVALUATION)
+    seeds = rng.integers(2**31, size=config.evaluate.episodes)
+    return [MujocoEvaluationTask(i, int(s)) for i, s in enumerate(seeds)]
+
+
+def evaluation_report(config: Config, results: list[dict[str, Any]], sha: str) -> dict[str, Any]:
+    """eval.json's fields for a MuJoCo run (es_atari/evaluate.py adds the common ones)."""
+    t = task(config.game)
+    scores = np.array([r["score"] for r in results], dtype=np.float64)
+    with make_env(config) as env:
+        max_steps = env.max_episode_steps
+    return {
+        "game": t.name,
+        "env_id": t.env_id,
+        "mean": float(scores.mean()),
+        "std": float(scores.std(ddof=1)) if len(scores) > 1 else 0.0,
+        "min": float(scores.min()),
+        "max": float(scores.max()),
+        "scores": scores.tolist(),
+        "env_seeds": [r["env_seed"] for r in results],
+        "episode_steps": [r["steps"] for r in results],
+        "truncated": [r["truncated"] for r in results],
+        "frames": int(sum(r["steps"] for r in results)),  # MuJoCo: frames are timesteps
+        "protocol": {
+            "description": "final theta, no parameter or action noise, observations "
+            "normalised by the run's final statistics (obstat_final.json), up to the env's "
+            "step limit, undiscounted return; std is the sample standard deviation over "
+            "episodes",
+            "episodes": config.evaluate.episodes,
+            "max_steps": max_steps,
+            "table2": False,  # an Atari protocol; MuJoCo's Table 1 reads the learning curves
+            "env_seed_stream": [config.seed, int(Stream.EVALUATION)],
+        },
+        "theta": runlog.FINAL_THETA_FILE,
+        "theta_sha256": sha,
+        "obstat": runlog.OBSTAT_FILE,
+    }
