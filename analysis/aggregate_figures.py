@@ -1,7 +1,7 @@
 """rliable's own figures of the aggregates: interval estimates (median, IQM, mean, optimality gap)
 and performance profiles, per budget, ours beside the paper's ES on the same games. The numbers
-are tables.aggregate_with_ci's and tables.performance_profile's (bootstrap over games and runs),
-so the figures and the tables agree."""
+are aggregates.aggregate_with_ci's and aggregates.performance_profile's (bootstrap over games and
+runs), so the figures and the tables agree."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from analysis import tables
+from analysis import aggregates, tables
 from analysis.reference import PAPER_COLUMNS
 
 # The same figure gives the same SVG bytes: no date, fixed element ids (a regenerated report
@@ -51,7 +51,7 @@ def write_aggregate_figures(
 
     out.mkdir(parents=True, exist_ok=True)
     written: dict[str, list[Path]] = {}
-    results = tables.normalised_results(runs)
+    results = aggregates.normalised_results(runs)
     for budget, agg in aggregate.items():
         if agg["interval"] is None:
             continue
@@ -73,18 +73,20 @@ def write_aggregate_figures(
             xlabel_y_coordinate=-0.3,
         )
         fig.suptitle(
-            f"{budget}: {len(agg['games'])} games; {tables.INTERVAL_METHOD}", fontsize=13, y=1.35
+            f"{budget}: {len(agg['games'])} games; {aggregates.INTERVAL_METHOD}",
+            fontsize=13,
+            y=1.35,
         )
         paths = _save(fig, out / f"aggregates_{stem(budget)}")
 
         per_game = {ours_label: list(results[budget].values())}
-        per_game[paper_label] = list(tables.paper_es_normalised(agg["games"]).values())
+        per_game[paper_label] = list(aggregates.paper_es_normalised(agg["games"]).values())
         top = max(max(v.mean() for v in games) for games in per_game.values())
         taus = np.linspace(0.0, max(1.0, top) * 1.05, 101)
         profiles, cis = {}, {}
         for label, games in per_game.items():
             rng = np.random.default_rng(seed)
-            profiles[label], cis[label] = tables.performance_profile(games, taus, reps, rng)
+            profiles[label], cis[label] = aggregates.performance_profile(games, taus, reps, rng)
         fig, ax = plt.subplots(figsize=(7, 4.2))
         plot_utils.plot_performance_profiles(
             profiles,
@@ -95,7 +97,7 @@ def write_aggregate_figures(
             ylabel=r"fraction of games with score $> \tau$",
         )
         ax.legend(fontsize=8, loc="upper right")
-        ax.set_title(f"{budget}: performance profile, {tables.INTERVAL_METHOD}", fontsize=9)
+        ax.set_title(f"{budget}: performance profile, {aggregates.INTERVAL_METHOD}", fontsize=9)
         fig.tight_layout()
         written[budget] = [*paths, *_save(fig, out / f"profile_{stem(budget)}")]
     return written

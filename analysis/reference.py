@@ -19,7 +19,6 @@ PAPER_COLUMNS = {
     "es_ff_1hour": ("ES FF, 1 hour", "noop"),
     "a2c_ff": ("A2C FF", "noop"),
 }
-OURS = "ours"
 
 
 def read_csv(name: str) -> pd.DataFrame:

@@ -11,6 +11,10 @@ from typing import Any
 import pandas as pd
 import yaml
 
+from es_atari.core.runlog import CONFIG_DIR, EVAL_FILE, PROGRESS_FILE, RUN_FILE, STATUS_FILE
+
+# The resolved config a run started with, in its CONFIG_DIR; a resume adds resumed-*.yaml beside it.
+CONFIG_FILE = "config.yaml"
 STALE_AFTER_S = 3600.0  # a "running" run silent for longer is shown as stale
 # Budgets that exist to show the pipeline works (conf/budget/smoke.yaml: 3 generations, a shortened
 # evaluation; conf/budget/mujoco_smoke.yaml): their runs are never results, whatever their eval.json
@@ -98,8 +102,8 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 
 def is_run_dir(path: Path) -> bool:
-    return (path / ".hydra" / "config.yaml").is_file() and (
-        (path / "progress.csv").is_file() or (path / "status.json").is_file()
+    return (path / CONFIG_DIR / CONFIG_FILE).is_file() and (
+        (path / PROGRESS_FILE).is_file() or (path / STATUS_FILE).is_file()
     )
 
 
@@ -110,7 +114,7 @@ def discover(paths: list[Path]) -> list[Path]:
         root = Path(root)
         if is_run_dir(root):
             found.add(root.resolve())
-        for config in root.rglob(".hydra/config.yaml"):
+        for config in root.rglob(f"{CONFIG_DIR}/{CONFIG_FILE}"):
             if is_run_dir(config.parent.parent):
                 found.add(config.parent.parent.resolve())
     return sorted(found)
@@ -119,15 +123,15 @@ def discover(paths: list[Path]) -> list[Path]:
 def _config_in_force(path: Path) -> Path:
     """The config the run ended under: that of its last resume (a resume may extend the budget,
     or change keys with resume.allow_config_change), else the one it started with."""
-    resumed = sorted((path / ".hydra").glob("resumed-*.yaml"))  # resumed-YYYYmmdd-HHMMSS.yaml
-    return resumed[-1] if resumed else path / ".hydra" / "config.yaml"
+    resumed = sorted((path / CONFIG_DIR).glob("resumed-*.yaml"))  # resumed-YYYYmmdd-HHMMSS.yaml
+    return resumed[-1] if resumed else path / CONFIG_DIR / CONFIG_FILE
 
 
 def load_run(path: Path) -> Run:
     config = yaml.safe_load(_config_in_force(path).read_text()) or {}
-    status = _read_json(path / "status.json") or {}
+    status = _read_json(path / STATUS_FILE) or {}
     try:
-        progress = pd.read_csv(path / "progress.csv", dtype={"theta_sha256": str})
+        progress = pd.read_csv(path / PROGRESS_FILE, dtype={"theta_sha256": str})
     except (FileNotFoundError, pd.errors.EmptyDataError):
         progress = pd.DataFrame(
             columns=["generation", "frames", "wall_s", "eval_return_mean", "pop_return_mean"]
@@ -144,8 +148,8 @@ def load_run(path: Path) -> Run:
         workers=config.get("backend", {}).get("workers"),
         state=state,
         progress=progress,
-        evaluation=_read_json(path / "eval.json"),
-        info=_read_json(path / "run.json") or {},
+        evaluation=_read_json(path / EVAL_FILE),
+        info=_read_json(path / RUN_FILE) or {},
         config=config,
     )
 

@@ -44,7 +44,6 @@ from analysis.reference import read_csv
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-PCTS = (25, 50, 75, 100)
 TASKS = (
     "HalfCheetah",
     "Hopper",

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 from omegaconf import OmegaConf
 
-from analysis import reference, tables
+from analysis import aggregates, reference, tables
 from analysis.runs import load_runs
 from es_atari.core import runlog
 
@@ -155,7 +155,7 @@ def test_human_normalised_arithmetic(report):
 
 
 def test_aggregates_count_results_only(run_root):
-    aggregate = tables.aggregate_with_ci(load_runs([run_root]), reps=500)
+    aggregate = aggregates.aggregate_with_ci(load_runs([run_root]), reps=500)
     assert list(aggregate) == ["local"]  # the smoke run is a pipeline check
     agg = aggregate["local"]
     # Breakout (running) and Q*Bert (failed) have provisional scores only: not counted

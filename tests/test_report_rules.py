@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from analysis import reference, tables
+from analysis import aggregates, reference, tables
 
 from .conftest import python_m
 
@@ -269,7 +269,7 @@ def test_protocol_table_shows_each_config_under_a_budget_name(report):
 def test_intervals_bootstrap_over_games_and_runs(report):
     agg = json.loads((report / "summary.json").read_text())["ours_aggregate"]["local"]
     assert agg["runs_per_game"] == {"Boxing": 1, "Pong": 2, "Seaquest": 1}
-    assert agg["interval"] == tables.INTERVAL_METHOD
+    assert agg["interval"] == aggregates.INTERVAL_METHOD
     for name in ("median", "iqm", "mean", "optimality_gap"):
         low, high = agg[name]["ci95"]
         assert low <= agg[name]["value"] <= high
@@ -303,10 +303,10 @@ def test_every_table_uses_the_same_numbers(report):
 def test_bootstrap_over_games_and_runs_draws_both():
     rng = np.random.default_rng(0)
     one_run_each = [np.array([0.0]), np.array([1.0]), np.array([2.0])]
-    boot = tables.bootstrap_games_and_runs(one_run_each, 500, rng)
+    boot = aggregates.bootstrap_games_and_runs(one_run_each, 500, rng)
     assert boot.shape == (500, 3) and boot.mean(axis=1).std() > 0  # games are drawn
     one_game = [np.array([0.0, 1.0])]
-    assert len(np.unique(tables.bootstrap_games_and_runs(one_game, 500, rng))) == 3  # runs too
+    assert len(np.unique(aggregates.bootstrap_games_and_runs(one_game, 500, rng))) == 3  # runs too
 
 
 # 5. beside each of our scores: random play, the paper's ES, the shares
