@@ -1,0 +1,11 @@
+- env=mujoco
+- policy=mlp
+- es=mujoco
+- budget=humanoid
+- game=Humanoid
+- seed=0
+- backend.workers=1
+- budget.name=humanoid-batch1e5
+- budget.frames=6000000
+- es.episodes_per_batch=100
+- es.timesteps_per_batch=100000
