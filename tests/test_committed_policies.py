@@ -25,8 +25,8 @@ def _last_logged_sha(run_dir: Path) -> str:
 
 
 def test_trained_policies_are_committed():
-    # README.md names them: Berzerk and Bowling beat the paper's ES, Beam Rider and Double Dunk
-    # reach 65.7% and 89.4% of its gain over random play, Freeway 74.5%, Frostbite 67.2%.
+    # docs/usage.md, "Watching a trained policy", names them: the survey games that beat the
+    # paper's ES or came closest to it (report/README.md has their scores)
     for game in ("BeamRider", "Berzerk", "Bowling", "DoubleDunk", "Freeway", "Frostbite"):
         assert RESULTS / "survey" / game / "seed=0" in POLICIES
     # and the headline Pong runs at `local` (+8.1, +21.0), brought back by
