@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from es_atari.atari.env import noop_counts
-from es_atari.atari.replica import Task
+from es_atari.atari.replica import AtariTask
 from es_atari.core import checkpoint, runlog
 
 SETTINGS = ("shared", "independent")
@@ -43,7 +43,7 @@ class PairNoiseError(RuntimeError):
 
 def jobs_for(
     indices: np.ndarray, rng: np.random.Generator, noop_max: int, step_cap: int, generation: int
-) -> list[Task]:
+) -> list[AtariTask]:
     """Per pair, per repeat: (shared +, shared -, independent +, independent -); member 0 plays
     theta + sigma eps and member 1 theta - sigma eps."""
     jobs = []
@@ -51,7 +51,7 @@ def jobs_for(
         for _ in range(REPEATS):
             shared, plus, minus = (int(n) for n in noop_counts(rng, 3, noop_max))
             for member, noops in ((0, shared), (1, shared), (0, plus), (1, minus)):
-                jobs.append(Task(generation, member, int(index), noops, step_cap))
+                jobs.append(AtariTask(generation, member, int(index), noops, step_cap))
     return jobs
 
 

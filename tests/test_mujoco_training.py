@@ -279,3 +279,47 @@ def test_table1_from_hand_made_run_directories(tmp_path):
     assert "gymnasium's -v5 tasks" in text  # analysis/table1.py's version note
     assert (tmp_path / "report" / "figures" / "table1_table1.png").stat().st_size > 10_000
     assert "figures/table1_table1.png" in text
+
+
+# --- Humanoid, and a video of a MuJoCo run -----------------------------------------------------
+
+HUMANOID = (*MUJOCO, "budget=mujoco_smoke", "game=Humanoid", "seed=0", "policy.hidden=[256,256]")
+
+
+def test_a_humanoid_smoke_run_is_the_same_on_serial_and_pool(tmp_path):
+    # half the rollouts record observations, so that the merge has many increments to add
+    humanoid = (*HUMANOID, "es.calc_obstat_prob=0.5", "evaluate.at_end=false")
+    serial = train(make_config(*humanoid, "backend=serial"), tmp_path / "serial")
+    pool = train(make_config(*humanoid, "backend=pool", "backend.workers=2"), tmp_path / "pool")
+    assert len(set(_shas(serial))) == 3 and _shas(serial) == _shas(pool)
+    stats = [runlog.read_json(d / runlog.OBSTAT_FILE) for d in (serial, pool)]
+    assert stats[0] == stats[1]  # the 2 replicas' increments, merged, are the 1 process's
+    assert len(stats[0]["mean"]) == 348 and stats[0]["count"] > 100  # -v5's observation
+    run = runlog.read_json(serial / runlog.RUN_FILE)
+    assert (run["env_id"], run["ob_dim"], run["ac_dim"]) == ("Humanoid-v5", 348, 17)
+    assert run["n_params"] == (348 * 256 + 256) + (256 * 256 + 256) + (256 * 17 + 17)
+
+
+def test_a_video_of_a_mujoco_run_plays_in_a_browser_and_changes_no_score(runs, tmp_path):
+    av = pytest.importorskip("av")
+    from es_atari.core.evaluation import evaluate_run
+
+    d = runs["serial"]
+    plain = evaluate_run(d, ["evaluate.episodes=2", f"evaluate.out={tmp_path / 'plain'}"])
+    watched = evaluate_run(
+        d,
+        [
+            "evaluate.episodes=2",
+            "evaluate.video=true",
+            "evaluate.video_max_steps=30",
+            f"evaluate.out={tmp_path / 'video'}",
+        ],
+    )
+    assert watched["scores"] == plain["scores"]  # rendering reads the simulation, never moves it
+    assert watched["video"] == ["eval_episode0.mp4"]  # 480 px renders: no GIF
+    with av.open(str(tmp_path / "video" / "eval_episode0.mp4")) as container:
+        stream = container.streams.video[0]
+        frames = sum(1 for _ in container.decode(stream))
+        codec, pix_fmt = stream.codec_context.name, stream.codec_context.pix_fmt
+    assert (codec, pix_fmt) == ("h264", "yuv420p")
+    assert frames == min(30, watched["episode_steps"][0])

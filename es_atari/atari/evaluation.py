@@ -25,6 +25,8 @@ from es_atari.core.strategy import sha256_of
 from es_atari.core.streams import Stream, generator
 from es_atari.core.video import ScoredScreens, write_videos
 
+VIDEO_FPS = 15  # one image per agent step of 4 emulator frames at 60 Hz: real time
+
 
 def summary(scores: np.ndarray) -> dict[str, Any]:
     return {
@@ -110,7 +112,8 @@ class AtariEvaluationWorker:
         # no step cap: the protocol's frame cap (the environment's) ends long episodes
         episode = run_episode(self.env, frozen, task.noops, sys.maxsize, screens, max_screens)
         if task.video_path and screens:
-            write_videos(Path(task.video_path), screens, screens.scores, task.video_label)
+            stem = Path(task.video_path)
+            write_videos(stem, screens, screens.scores, task.video_label, VIDEO_FPS)
         return {
             "episode": task.episode,
             "score": episode.episode_return,

@@ -71,14 +71,17 @@ class MujocoEnv:
         self.ac_dim = int(self.ac_low.size)
         self.steps = 0
         self.total_steps = 0
+        self.episode_return = 0.0  # this episode's so far (a video's score strip reads it)
         self.terminated = False
         self.truncated = False
         self._open = False
+        self._plain_scene = False
 
     def reset(self, seed: int) -> np.ndarray:
         """Start an episode; ``seed`` fixes the env's initial-state noise."""
         obs, _ = self._env.reset(seed=int(seed))
         self.steps = 0
+        self.episode_return = 0.0
         self.terminated = False
         self.truncated = False
         self._open = True
@@ -94,6 +97,7 @@ class MujocoEnv:
         obs, reward, terminated, truncated, _ = self._env.step(a)
         self.steps += 1
         self.total_steps += 1
+        self.episode_return += float(reward)
         self.terminated = bool(terminated)
         self.truncated = bool(truncated) or (
             not self.terminated and self.steps >= self.max_episode_steps
@@ -102,6 +106,24 @@ class MujocoEnv:
         if done:
             self._open = False
         return np.asarray(obs, dtype=np.float64), float(reward), done
+
+    def render(self) -> np.ndarray:
+        """The scene as RGB (an env made with ``render_mode="rgb_array"``); rendering reads the
+        simulation's state and changes none of it, so an episode's return is the same. Without
+        shadows and reflections: on a CPU's software OpenGL they cost about 3/4 of each frame."""
+        if not self._plain_scene:
+            import mujoco
+
+            self._env.render()  # the first render makes the viewer and its scene
+            flags = self._env.mujoco_renderer.viewer.scn.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._plain_scene = True
+        return np.asarray(self._env.render())
+
+    @property
+    def steps_per_second(self) -> int:
+        """Env steps in a second of simulated time: a video's frame rate."""
+        return int(self._env.metadata.get("render_fps") or round(1 / self._env.dt))
 
     def close(self) -> None:
         self._env.close()
@@ -146,6 +168,8 @@ def run_episode(
     *,
     record_prob: float = 0.0,
     seed: int | None = None,
+    screens: list[np.ndarray] | None = None,
+    max_screens: int = 0,
 ) -> EpisodeResult:
     """Run one episode of ``policy`` at ``theta`` with observations normalised by ``obstat``.
 
@@ -153,6 +177,9 @@ def run_episode(
     drawn only when ``record_prob > 0``, as the reference), the env seed (``rng.integers(2**31)``,
     unless ``seed`` is given), then ``ac_dim`` standard normals per step when
     ``action_noise > 0``. So a (theta, norm, rng state) triple gives one episode, bit for bit.
+
+    ``screens`` (a list, for a video) gets the rendered scene before each of the first
+    ``max_screens`` steps; the env must have been made to render.
 
     ``step_cap`` lowers the env's own limit (reference: ``min(timestep_limit, env limit)``).
     Pass an ``ObNorm`` (``ObStat.normalization()``, computed once per generation) to avoid
@@ -174,6 +201,8 @@ def run_episode(
     while not done:
         if record:
             seen.append(ob)
+        if screens is not None and len(screens) < max_screens:
+            screens.append(env.render())  # the scene the action is chosen in
         a = act(ob).astype(np.float64)
         if action_noise > 0:
             a += action_noise * rng.standard_normal(a.shape)

@@ -68,12 +68,14 @@ def rollout_rng(seed: int, t: MujocoTask) -> np.random.Generator:
     return generator(seed, Stream.ROLLOUT, t.generation, 0, t.member)
 
 
-def make_env(config: Config) -> MujocoEnv:
+def make_env(config: Config, **make_kwargs: Any) -> MujocoEnv:
+    """The run's env; `make_kwargs` go to gymnasium.make (a video's render mode and size)."""
     env = config.env
     return MujocoEnv(
         task(config.game).env_id,
         max_episode_steps=env.max_episode_steps,
         clip_actions=env.clip_actions,
+        **make_kwargs,
     )
 
 
