@@ -100,25 +100,31 @@ def _table2(r: Report) -> list[str]:
     md.append(table2_markdown(r.table))
     beside = beside_paper(r.table)
     if len(beside):
-        md.append("### Our scores beside random play and the paper's ES\n")
-        md.append(
+        heading = "### Our scores beside random play and the paper's ES\n"
+        md += _block(
+            heading,
             "Share of the paper ES's gain over random: (ours - random) / (paper ES - random), "
             "with the no-op random score; it equals our human-normalised score over the paper "
             "ES's (the human score cancels), so 100% is the paper's ES at 1 billion frames and "
             "0% is random play (blank where the paper's ES is no better than random). Share of "
             f"the paper's frames: our training frames / 1e9. `{LOGGED_MARK}`, `{CAPPED_MARK}`: "
-            "as in Table 2.\n"
+            "as in Table 2.\n",
+            _md(beside, 1),
         )
-        md.append(_md(beside, 1))
     if len(r.above):
-        md.append("### Above random play, and beyond the paper's ES\n")
-        md.append(
+        md += _block(
+            "### Above random play, and beyond the paper's ES\n",
             f"Clearly above random play: {tables.ABOVE_RANDOM_TEST}. Beating the paper's ES "
             f"outright: a mean above its score, not capped ({CAPPED_MARK}: {tables.CAPPED_TEST}). "
-            "Per game: [above_random.csv](above_random.csv).\n"
+            "Per game: [above_random.csv](above_random.csv).\n",
+            _md(r.above_summary, 0),
         )
-        md.append(_md(r.above_summary, 0))
     return md
+
+
+def _block(heading: str, text: str, table: str) -> list[str]:
+    """A heading, the paragraph that says how to read its table, and the table."""
+    return [heading, text, table]
 
 
 def _summary(r: Report) -> list[str]:

@@ -45,16 +45,19 @@ def _identity(run: Run) -> dict[str, Any]:
 
 
 def runs_table(runs: list[Run], out: Path) -> pd.DataFrame:
-    rows = []
-    for run in runs:
-        score, source = run.score()
-        rows.append(
-            _identity(run)
-            | {"backend": run.backend, "generations": len(run.progress), "frames": run.frames}
-            | {"hours": round(run.hours, 2), "score": score, "score from": source}
-            | {"counted as": COUNTED_AS[run.role], "run": os.path.relpath(run.path, out)}
-        )
-    return pd.DataFrame(rows)
+    """Every run: what it is, how far it got, its score and what it counts as."""
+    return pd.DataFrame([_run_row(run, out) for run in runs])
+
+
+def _run_row(run: Run, out: Path) -> dict[str, Any]:
+    score, source = run.score()
+    progress = {"generations": len(run.progress), "frames": run.frames}
+    return (
+        _identity(run)
+        | {"backend": run.backend, **progress, "hours": round(run.hours, 2)}
+        | {"score": score, "score from": source, "counted as": COUNTED_AS[run.role]}
+        | {"run": os.path.relpath(run.path, out)}
+    )
 
 
 def configs(runs: list[Run]) -> pd.DataFrame:
@@ -110,13 +113,14 @@ def versions(runs: list[Run]) -> dict[str, list[str]]:
 
 
 def pipeline_table(checks: list[Run], out: Path) -> pd.DataFrame:
-    rows = []
-    for run in checks:
-        score, _ = run.score()
-        rows.append(
+    """The pipeline checks: smoke runs and shortened protocols, and why none is a result."""
+    why = {id(run): run.role_and_reason()[1] for run in checks}
+    return pd.DataFrame(
+        [
             _identity(run)
-            | {"frames": fmt_frames(run.frames), "score": score}
-            | {"evaluation": _eval_protocol(run), "why not a result": run.role_and_reason()[1]}
+            | {"frames": fmt_frames(run.frames), "score": run.score()[0]}
+            | {"evaluation": _eval_protocol(run), "why not a result": why[id(run)]}
             | {"run": os.path.relpath(run.path, out)}
-        )
-    return pd.DataFrame(rows)
+            for run in checks
+        ]
+    )

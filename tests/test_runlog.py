@@ -17,11 +17,17 @@ def row(generation: int) -> dict:
     return values
 
 
-def test_resume_keeps_logged_rows_byte_for_byte(tmp_path):
+def logged(tmp_path, generations: int):
+    """progress.csv with rows for generations 0 .. generations - 1."""
     path = tmp_path / runlog.PROGRESS_FILE
     log = runlog.ProgressLog(path)
-    for g in range(3):
+    for g in range(generations):
         log.append(row(g))
+    return path
+
+
+def test_resume_keeps_logged_rows_byte_for_byte(tmp_path):
+    path = logged(tmp_path, 3)
     before = path.read_text().splitlines()
 
     resumed = runlog.ProgressLog(path)
@@ -34,9 +40,7 @@ def test_resume_keeps_logged_rows_byte_for_byte(tmp_path):
 
 
 def test_resume_refuses_missing_rows_and_foreign_columns(tmp_path):
-    path = tmp_path / runlog.PROGRESS_FILE
-    log = runlog.ProgressLog(path)
-    log.append(row(0))
+    path = logged(tmp_path, 1)
     with pytest.raises(runlog.RunDirError, match="lacks rows before generation 2"):
         runlog.ProgressLog(path).load(keep_below=2)
     path.write_text("generation,frames\n0,10\n")
@@ -45,10 +49,7 @@ def test_resume_refuses_missing_rows_and_foreign_columns(tmp_path):
 
 
 def test_a_log_written_without_worker_failures_resumes_with_zeros(tmp_path):
-    path = tmp_path / runlog.PROGRESS_FILE
-    log = runlog.ProgressLog(path)
-    for g in range(2):
-        log.append(row(g))
+    path = logged(tmp_path, 2)
     lines = path.read_text().splitlines()
     at = lines[0].split(",").index("worker_failures")
     path.write_text(

@@ -19,17 +19,15 @@ from es_atari.atari.games import Game, UnknownGameError, resolve_game
 from es_atari.core import runlog
 from es_atari.core.backends import Backend
 from es_atari.core.checkpoint import DriverState
-from es_atari.core.config import Config
+from es_atari.core.config import Config, ConfigError
 from es_atari.core.generation import Generation
-from es_atari.core.kinds import EvaluationPlan
+from es_atari.core.kinds import lazy
 from es_atari.core.replica import EVAL_MEMBER
 from es_atari.core.rundir import RunDir, write_run_info
-from es_atari.core.snapshot import Theta
 from es_atari.core.streams import Stream, generator
 
 if TYPE_CHECKING:
     from es_atari.atari.replica import AtariTask
-    from es_atari.core.validation import Checks
 
 log = logging.getLogger("es_atari")
 
@@ -68,23 +66,14 @@ class AtariKind:
     keys_added_later: ClassVar[dict[str, Any]] = {"es.pair_starts": "independent"}
 
     @staticmethod
-    def find(game: str) -> Game | None:
+    def resolve(game: str) -> Game:
+        """The game `game` names; a ConfigError with the closest names if none."""
         try:
             return resolve_game(game)
-        except UnknownGameError:
-            return None
+        except UnknownGameError as e:
+            raise ConfigError(str(e)) from None
 
-    @staticmethod
-    def resolve(game: str) -> Game:
-        from es_atari.atari.validation import resolve
-
-        return resolve(game)
-
-    @staticmethod
-    def validate(config: Config, checks: Checks, game: Game) -> None:
-        from es_atari.atari.validation import validate
-
-        validate(config, checks, game)
+    validate = staticmethod(lazy("es_atari.atari.validation:validate"))
 
     @staticmethod
     def play(
@@ -128,11 +117,7 @@ class AtariKind:
     def finish(backend: Backend, run: RunDir, driver: DriverState, config: Config) -> None:
         backend.call("save_theta", str(run.path / runlog.FINAL_THETA_FILE))
 
-    @staticmethod
-    def evaluation(config: Config, run_dir: Path, theta: Theta, out_dir: Path) -> EvaluationPlan:
-        from es_atari.atari.evaluation import evaluation_plan
-
-        return evaluation_plan(config, run_dir, theta, out_dir)
+    evaluation = staticmethod(lazy("es_atari.atari.evaluation:evaluation_plan"))
 
 
 ATARI = AtariKind()

@@ -5,18 +5,10 @@ es_atari/core/validation.py's."""
 from __future__ import annotations
 
 from es_atari.atari.config import PAIR_STARTS
-from es_atari.atari.games import Game, UnknownGameError, resolve_game
+from es_atari.atari.games import Game
 from es_atari.atari.policy import FORWARDS, PADDINGS
-from es_atari.core.config import Config, ConfigError
+from es_atari.core.config import Config
 from es_atari.core.validation import Checks
-
-
-def resolve(game: str) -> Game:
-    """The game `game` names; a ConfigError with the closest names if none."""
-    try:
-        return resolve_game(game)
-    except UnknownGameError as e:
-        raise ConfigError(str(e)) from None
 
 
 def validate(cfg: Config, c: Checks, game: Game) -> None:

@@ -164,7 +164,7 @@ def restart_point(
         try:
             return replica_factory(checked(npz))
         except DamagedCheckpoint as e:
-            raise WorkerError(f"{e}: no replacement can start from it") from None
+            raise WorkerError(f"{e} ({npz}): no replacement can start from it") from None
 
     return point
 
@@ -174,15 +174,17 @@ class DamagedCheckpoint(RuntimeError):
 
 
 def checked(npz: Path) -> dict[str, Any]:
-    """The manifest of the checkpoint `npz` (with its `npz_path`), its npz's sha256 checked."""
+    """The manifest of the checkpoint `npz` (with its `npz_path`), its npz's sha256 checked;
+    DamagedCheckpoint names the checkpoint by its generation."""
+    name = npz.stem.removeprefix("ckpt-").lstrip("0") or "0"
     try:
         manifest = json.loads(npz.with_suffix(".json").read_text())
         digest = hashlib.sha256(npz.read_bytes()).hexdigest()
     except (OSError, ValueError) as e:
-        raise DamagedCheckpoint(f"checkpoint {npz} is unreadable ({e})") from None
+        raise DamagedCheckpoint(f"checkpoint {name} is unreadable ({e})") from None
     if digest != manifest.get("npz_sha256"):
         raise DamagedCheckpoint(
-            f"checkpoint {npz} is damaged (sha256 {digest[:12]}..., expected "
+            f"checkpoint {name} is damaged (sha256 {digest[:12]}..., expected "
             f"{str(manifest.get('npz_sha256'))[:12]}...)"
         )
     return {**manifest, "npz_path": str(npz)}

@@ -58,11 +58,9 @@ class Kind(Protocol):
     # result-changing keys added since this kind's first runs, with the value they used then
     keys_added_later: dict[str, Any]
 
-    def find(self, game: str) -> Target | None:
-        """The target `game` names (any spelling the kind accepts), or None."""
-
     def resolve(self, game: str) -> Target:
-        """The target `game` names; a ConfigError naming the valid ones if none."""
+        """The target `game` names (any spelling the kind accepts); a ConfigError naming the
+        valid ones if none. Light: it loads no emulator, simulator or network."""
 
     def validate(self, config: Config, checks: Checks, target: Any) -> None:
         """Check the kind's keys with `checks` (ConfigError on the first bad one)."""
@@ -96,6 +94,18 @@ class Kind(Protocol):
     def evaluation(
         self, config: Config, run_dir: Path, theta: Theta, out_dir: Path
     ) -> EvaluationPlan: ...
+
+
+def lazy(target: str) -> Callable[..., Any]:
+    """The function "module:name", imported at its first call: what a kind's methods hand on
+    to its heavier modules, so that naming a kind loads none of them."""
+    module, _, name = target.partition(":")
+
+    def call(*args: Any, **kwargs: Any) -> Any:
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    call.__qualname__ = call.__name__ = name
+    return call
 
 
 _REGISTERED: dict[str, str] = {}
@@ -136,8 +146,12 @@ def of(config: Any) -> Kind:
 
 def find_target(game: str) -> tuple[Kind, Target] | None:
     """The first registered kind that knows `game`, and its target."""
+    from es_atari.core.config import ConfigError
+
     for name in _REGISTERED:
         kind = get(name)
-        if (target := kind.find(game)) is not None:
-            return kind, target
+        try:
+            return kind, kind.resolve(game)
+        except ConfigError:
+            continue
     return None

@@ -5,7 +5,6 @@ written into the run directory unless asked."""
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,15 +73,9 @@ def select_theta(run_dir: Path, which: str | None) -> Theta:
         )
     npz = checkpoint.npz_path(run_dir, generation)
     try:
-        manifest = runlog.read_json(npz.with_suffix(".json"))
-        digest = hashlib.sha256(npz.read_bytes()).hexdigest()
-    except (OSError, ValueError) as e:
-        raise EvaluationError(f"checkpoint {generation} of {run_dir} is unreadable: {e}") from None
-    if digest != manifest.get("npz_sha256"):
-        raise EvaluationError(
-            f"checkpoint {generation} of {run_dir} is damaged (sha256 {digest[:12]}..., "
-            f"expected {str(manifest.get('npz_sha256'))[:12]}...); valid: {_choices(run_dir)}"
-        )
+        manifest = checkpoint.checked(npz)
+    except checkpoint.DamagedCheckpoint as e:
+        raise EvaluationError(f"{e} in {run_dir}; valid: {_choices(run_dir)}") from None
     return _checkpoint_theta(manifest, npz)
 
 

@@ -36,17 +36,15 @@ import numpy as np
 from es_atari.core import runlog
 from es_atari.core.backends import Backend
 from es_atari.core.checkpoint import DriverState
-from es_atari.core.config import Config
+from es_atari.core.config import Config, ConfigError
 from es_atari.core.generation import Generation
-from es_atari.core.kinds import EvaluationPlan
+from es_atari.core.kinds import lazy
 from es_atari.core.replica import EVAL_MEMBER
 from es_atari.core.rundir import RunDir, write_run_info
-from es_atari.core.snapshot import Theta
 from es_atari.mujoco.config import MUJOCO, SCHEMAS
-from es_atari.mujoco.tasks import ControlTask, task
+from es_atari.mujoco.tasks import TASKS, ControlTask, task
 
 if TYPE_CHECKING:
-    from es_atari.core.validation import Checks
     from es_atari.mujoco.replica import MujocoReplica, MujocoResult
 
 
@@ -108,23 +106,15 @@ class MujocoKind:
     play = staticmethod(play)
 
     @staticmethod
-    def find(game: str) -> ControlTask | None:
+    def resolve(game: str) -> ControlTask:
+        """The task `game` names; a ConfigError naming them all if none."""
         try:
             return task(game)
         except KeyError:
-            return None
+            valid = f"a MuJoCo task with env=mujoco: {', '.join(TASKS)}"
+            raise ConfigError(f"game={game!r} is invalid; valid: {valid}") from None
 
-    @staticmethod
-    def resolve(game: str) -> ControlTask:
-        from es_atari.mujoco.validation import resolve
-
-        return resolve(game)
-
-    @staticmethod
-    def validate(config: Config, checks: Checks, target: ControlTask) -> None:
-        from es_atari.mujoco.validation import validate
-
-        validate(config, checks, target)
+    validate = staticmethod(lazy("es_atari.mujoco.validation:validate"))
 
     @staticmethod
     def num_params(config: Config, game: ControlTask) -> int:
@@ -177,11 +167,7 @@ class MujocoKind:
         backend.call("save_theta", str(run.path / runlog.FINAL_THETA_FILE))
         write_final_obstat(run.path / runlog.OBSTAT_FILE, obstat_of(config, driver.obstat))
 
-    @staticmethod
-    def evaluation(config: Config, run_dir: Path, theta: Theta, out_dir: Path) -> EvaluationPlan:
-        from es_atari.mujoco.evaluation import evaluation_plan
-
-        return evaluation_plan(config, run_dir, theta, out_dir)
+    evaluation = staticmethod(lazy("es_atari.mujoco.evaluation:evaluation_plan"))
 
 
 MUJOCO = MujocoKind()

@@ -3,20 +3,11 @@ reference's batch rule; the rules every kind shares are es_atari/core/validation
 
 from __future__ import annotations
 
-from es_atari.core.config import Config, ConfigError
+from es_atari.core.config import Config
 from es_atari.core.validation import Checks
 from es_atari.mujoco.config import MUJOCO
 from es_atari.mujoco.policy import parse_ac_bins
-from es_atari.mujoco.tasks import TASKS, ControlTask, task
-
-
-def resolve(game: str) -> ControlTask:
-    """The task `game` names; a ConfigError naming the six if none."""
-    try:
-        return task(game)
-    except KeyError:
-        valid = f"a MuJoCo task with env=mujoco: {', '.join(TASKS)}"
-        raise ConfigError(f"game={game!r} is invalid; valid: {valid}") from None
+from es_atari.mujoco.tasks import ControlTask
 
 
 def validate(cfg: Config, c: Checks, target: ControlTask) -> None:

@@ -91,7 +91,13 @@ def make_backend(
         from es_atari.core.backends.ray import RayBackend
 
         return RayBackend(
-            factory, workers, max_failures, restart, node_setup, address, cpus_per_worker
+            factory,
+            workers,
+            address=address,
+            cpus_per_worker=cpus_per_worker,
+            node_setup=node_setup,
+            max_failures=max_failures,
+            restart=restart,
         )
     raise ValueError(f"backend={name!r}; valid: {', '.join(BACKENDS)}")
 

@@ -37,7 +37,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from es_atari.core.backends import WorkerDied, WorkerError, remote_method
-from es_atari.core.backends.recovery import READY, Recovery, Replayed, Restart
+from es_atari.core.backends.recovery import READY, Recovery, Replacing, Replayed, Restart
 from es_atari.core.threads import pin_threads, single_threaded_children
 
 MESSAGE_KINDS = ("run", "call", "stop")
@@ -160,7 +160,9 @@ class _Worker:
         self.conn.close()
 
 
-class PoolBackend:
+class PoolBackend(Replacing):
+    """`workers` processes of this machine, each building its worker from `factory`."""
+
     def __init__(
         self,
         factory: Callable[[], Any],
@@ -299,20 +301,11 @@ class PoolBackend:
         self._recovery.broadcasted(method, args, answers[0])
         return answers
 
-    def call(self, method: str, *args: Any) -> Any:
-        """Worker 0's answer. A call must not change a worker's state (it is not replayed)."""
-        answer = self._exchange(0, ("call", method, *args))
-        self._recovery.called(method, args)
-        return answer
+    def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:
+        return self._exchange(0, ("call", method, *args))
 
-    def traffic_bytes(self) -> list[int]:
-        counts = [w.bytes for w in self._workers]
-        for w in self._workers:
-            w.bytes = 0
-        return counts
-
-    def failures(self) -> int:
-        return self._recovery.take_failures()
+    def _channels(self) -> list[_Worker]:
+        return self._workers
 
     def close(self) -> None:
         for worker in self._workers:

@@ -39,7 +39,7 @@ from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from es_atari.core.backends import CapacityError, WorkerDied, WorkerError, remote_method
-from es_atari.core.backends.recovery import Recovery, Replayed, Restart
+from es_atari.core.backends.recovery import Recovery, Replacing, Replayed, Restart
 from es_atari.core.threads import THREAD_ENV, pin_threads
 
 log = logging.getLogger("es_atari")
@@ -84,16 +84,21 @@ class _Slot:
     unchecked: list[tuple[Any, Replayed]] = field(default_factory=list)  # replayed, not yet read
 
 
-class RayBackend:
+class RayBackend(Replacing):
+    """`workers` Ray actors (None: the cluster's CPUs / `cpus_per_worker`), each building its
+    worker from `factory`, on a cluster it joins (`address`) or a local one it starts; every
+    node runs `node_setup` before its first actor (the noise table, checked)."""
+
     def __init__(
         self,
         factory: Callable[[], Any],
         workers: int | None,
-        max_failures: int = 0,
-        restart: Restart | None = None,
-        node_setup: Callable[[], Any] | None = None,
+        *,
         address: str | None = None,
         cpus_per_worker: float = 1.0,
+        node_setup: Callable[[], Any] | None = None,
+        max_failures: int = 0,
+        restart: Restart | None = None,
     ) -> None:
         self._started_ray = False
         self._slots: list[_Slot] = []
@@ -303,20 +308,11 @@ class RayBackend:
         self._recovery.broadcasted(method, args, answers[0])
         return answers
 
-    def call(self, method: str, *args: Any) -> Any:
-        """Actor 0's answer. A call must not change a worker's state (it is not replayed)."""
-        answer = self._exchange(0, "call", _dumps((method, *args)))
-        self._recovery.called(method, args)
-        return answer
+    def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:
+        return self._exchange(0, "call", _dumps((method, *args)))
 
-    def traffic_bytes(self) -> list[int]:
-        counts = [slot.bytes for slot in self._slots]
-        for slot in self._slots:
-            slot.bytes = 0
-        return counts
-
-    def failures(self) -> int:
-        return self._recovery.take_failures()
+    def _channels(self) -> list[Any]:
+        return self._slots
 
     def close(self) -> None:
         for slot in self._slots:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 import pickle
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -116,3 +116,34 @@ class Recovery:
             self.failures,
             self.max_failures,
         )
+
+
+class Replacing:
+    """What the pool and the Ray backend share above their transports: calls, which are never
+    replayed, and the counters the training log reads."""
+
+    _recovery: Recovery
+
+    def _channels(self) -> Sequence[Any]:
+        """The per-worker connections, each counting the bytes it carried (`.bytes`)."""
+        raise NotImplementedError
+
+    def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:
+        """`method(*args)` on worker 0, replacing it first if it died."""
+        raise NotImplementedError
+
+    def call(self, method: str, *args: Any) -> Any:
+        """Worker 0's answer. A call must not change a worker's state (it is not replayed)."""
+        answer = self._call_first(method, args)
+        self._recovery.called(method, args)
+        return answer
+
+    def traffic_bytes(self) -> list[int]:
+        """Bytes each worker exchanged since the last call (then counted from 0 again)."""
+        counts = [channel.bytes for channel in self._channels()]
+        for channel in self._channels():
+            channel.bytes = 0
+        return counts
+
+    def failures(self) -> int:
+        return self._recovery.take_failures()
