@@ -81,7 +81,9 @@ format: install
 # run in <run dir>/report/. The run lands in runs/<budget>/<Game>/seed=<n> (git-ignored: the
 # project's own runs are committed under runs/results/, so a fresh clone trains); running the
 # same command again resumes it if it was stopped, and does not retrain it if it finished.
+# A run stopped with Ctrl-C says to continue with the same make command (ES_ATARI_CONTINUE).
 reproduce: install
+	ES_ATARI_CONTINUE='make reproduce GAME="$(GAME)" BUDGET=$(BUDGET) SEED=$(SEED) BACKEND=$(BACKEND)$(if $(ARGS), ARGS="$(ARGS)")' \
 	$(PY) -m es_atari "game=\"$(GAME)\"" budget=$(BUDGET) seed=$(SEED) backend=$(BACKEND) \
 	  'hydra.run.dir="$(RUN_DIR)"' $(ARGS)
 	$(PY) -m analysis "$(RUN_DIR)" --out "$(RUN_DIR)/report"

@@ -32,6 +32,7 @@ def page(report: Report) -> str:
         *_pipeline_checks(report),
         *_learning_curves(report),
         *report.table1_md,
+        *report.humanoid_md,
         *_protocol(report),
         *_sources(report),
     ]
@@ -43,7 +44,12 @@ def _image(path: Path) -> str:
 
 
 def _head(r: Report) -> list[str]:
-    md = [f"# es-atari report: Table 2{', Table 1' if r.mujoco else ''} and learning curves\n"]
+    parts = [
+        "Table 2",
+        *(["Table 1"] if r.table1_md else []),
+        *(["Humanoid"] if r.humanoid_md else []),
+    ]
+    md = [f"# es-atari report: {', '.join(parts)} and learning curves\n"]
     md.append(
         f"Generated {time.strftime('%Y-%m-%d %H:%M')} by `{r.command}` from "
         f"{len(r.runs) + len(r.mujoco)} run "
@@ -66,7 +72,10 @@ def _head(r: Report) -> list[str]:
 
 def _runs(r: Report) -> list[str]:
     md = ["## Runs\n"]
-    none = "No Atari runs; the MuJoCo runs are in Table 1 below" if r.mujoco else "No runs found"
+    below = " and ".join(
+        s for s, md in (("Table 1", r.table1_md), ("the Humanoid section", r.humanoid_md)) if md
+    )
+    none = f"No Atari runs; the MuJoCo runs are in {below} below" if r.mujoco else "No runs found"
     md.append(_md(r.runs_table) if len(r.runs_table) else f"{none}.\n")
     md.append(
         f"States: {', '.join(f'{k}: {v}' for k, v in r.states.items()) or 'none'}. "

@@ -14,14 +14,31 @@ from typing import Any
 
 import pandas as pd
 
-from analysis import aggregate_figures, aggregates, curves, render, table1_report, tables
+from analysis import (
+    aggregate_figures,
+    aggregates,
+    curves,
+    humanoid,
+    humanoid_report,
+    render,
+    table1_report,
+    tables,
+)
 from analysis.run_tables import configs, pipeline_table, runs_table, versions
 from analysis.runs import Run, pipeline_checks, select
 from analysis.table2_text import table2_latex, table2_markdown
 
 # Figures this module writes; older ones of these kinds that a new report does not rewrite are
 # stale (a game or budget gone from the runs) and are removed so the page never links them.
-FIGURE_PREFIXES = ("curves_", "grid_", "runs_", "aggregates_", "profile_", "table1_")
+FIGURE_PREFIXES = (
+    "curves_",
+    "grid_",
+    "runs_",
+    "aggregates_",
+    "profile_",
+    "table1_",
+    humanoid_report.FIGURE_PREFIX,
+)
 
 
 @dataclass
@@ -32,12 +49,14 @@ class Figures:
     compared: list[Path] = field(default_factory=list)  # runs_*: every run of a game
     aggregates: dict[str, list[Path]] = field(default_factory=dict)  # per budget
     table1: list[Path] = field(default_factory=list)
+    humanoid: list[Path] = field(default_factory=list)
 
     def all(self) -> set[Path]:
         return {
             *self.curves,
             *self.compared,
             *self.table1,
+            *self.humanoid,
             *(p for ps in self.aggregates.values() for p in ps),
         }
 
@@ -68,6 +87,8 @@ class Report:
     versions: dict[str, list[str]]
     table1_md: list[str] = field(default_factory=list)  # the Table 1 section, when MuJoCo runs
     table1_numbers: dict = field(default_factory=dict)
+    humanoid_md: list[str] = field(default_factory=list)  # the Humanoid section, when any
+    humanoid_numbers: dict = field(default_factory=dict)
     figures: Figures = field(default_factory=Figures)
 
     def summary(self) -> dict[str, Any]:
@@ -83,9 +104,10 @@ class Report:
             "runs": len(self.runs) + len(self.mujoco),
             **(
                 {"table1": table1_report.summary_records(self.table1_numbers)}
-                if self.mujoco
+                if self.table1_md
                 else {}
             ),
+            **({"humanoid": self.humanoid_numbers} if self.humanoid_numbers else {}),
         }
 
 
@@ -157,17 +179,25 @@ def _remove_stale_figures(figures: Path, written: set[Path]) -> None:
 def write_report(runs: list[Run], out: Path, command: str, reps: int = 2000) -> Path:
     """The report of `runs` in `out`: README.md (the page, returned), its figures, and the data
     behind it as files (table2.csv/.md/.tex, runs.csv, human_normalised.csv, above_random.csv,
-    summary.json; Table 1's files when MuJoCo runs are among them)."""
+    summary.json; Table 1's files when MuJoCo runs are among them, the Humanoid section's
+    figure when Humanoid runs are)."""
     out.mkdir(parents=True, exist_ok=True)
     report = compute(runs, out, command, reps)
     table1_figures: list[Path] = []
-    if report.mujoco:  # Table 1's section computes, writes and words itself (table1_report)
+    # Humanoid is no Table 1 task: its runs have their own section (humanoid_report), the
+    # other MuJoCo runs Table 1's; each computes, writes and words itself.
+    table1_runs = [r for r in report.mujoco if not humanoid.is_humanoid(r)]
+    if table1_runs:
         report.table1_md, table1_figures, report.table1_numbers = table1_report.write_section(
-            report.mujoco, out
+            table1_runs, out
         )
+    report.humanoid_md, humanoid_figures, report.humanoid_numbers = humanoid_report.write_section(
+        report.mujoco, out
+    )
     write_tables(report, out)
     figures = out / "figures"
     report.figures = draw_figures(report, figures, reps, table1_figures)
+    report.figures.humanoid = humanoid_figures
     _remove_stale_figures(figures, report.figures.all())
     summary = json.dumps(report.summary(), indent=2, default=str)
     (out / "summary.json").write_text(summary + "\n")

@@ -28,7 +28,7 @@ evaluate:
   max_frames: 108000
   workers: null        # one process per core
   video: false         # true: also write eval_episode0.gif, the first episode
-  video_max_steps: 1500  # agent steps in the GIF (100 s of play at 15 images per second)
+  video_max_steps: 1500  # agent steps in the video (Atari: 100 s of play at 15 a second)
 
 resume:
   allow_config_change: false  # true: resume even though result-changing keys differ

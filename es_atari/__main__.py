@@ -66,7 +66,7 @@ def main(cfg: DictConfig) -> None:
         _job_failed(1)
     except Interrupted as e:
         _stopped()
-        print(str(e), file=sys.stderr)
+        print(f"Continue with: {e.command}", file=sys.stderr)  # the log said what stopped it
         if stopping is None:
             sys.exit(128 + e.signum)
         # a job of a parallel sweep returns: joblib would answer an exit by killing the jobs

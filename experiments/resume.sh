@@ -23,6 +23,10 @@ if ! flock -n 9; then
   exit 2
 fi
 rm -f "$SWEEP_DIR/PAUSE"
+# nice alone does not yield the cores where the kernel groups processes by session
+# (sched_autogroup, on by default): a session started with setsid is a group of its own and
+# gets an equal share. Its group's nice is what yields them to the rest of the machine.
+if [ -w /proc/self/autogroup ]; then echo 19 > /proc/self/autogroup; fi
 rc=0
 while [ ! -e "$SWEEP_DIR/PAUSE" ]; do
   echo "$(date -u +%FT%TZ) sweep starts: $*"

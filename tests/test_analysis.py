@@ -1,4 +1,4 @@
-"""The analysis stage on run directories written by the real run-log writer (issue 5)."""
+"""The analysis stage on run directories written by the real run-log writer."""
 
 from __future__ import annotations
 

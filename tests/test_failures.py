@@ -24,8 +24,7 @@ from es_atari.core.rundir import TrainingStopped
 from es_atari.core.runlog import logged_generations
 
 from . import test_resume
-from .conftest import ROOT, make_config, pool_worker_pids
-from .test_resume import BASE, command, shas
+from .conftest import BASE, ROOT, command, make_config, pool_worker_pids, shas
 from .workers import Counter, restart
 
 reference = test_resume.reference  # the uninterrupted 6-generation smoke run (a fixture)
@@ -255,7 +254,7 @@ def test_a_run_directory_is_named_in_one_place():
 
 def test_thread_pinning_and_noop_draws_are_defined_once():
     sources = {p: p.read_text() for p in Path(ROOT).glob("[ae]*/**/*.py")}
-    pinning = [p.name for p, t in sources.items() if "OMP_NUM_THREADS" in t]
-    assert pinning == ["threads.py"]
-    draws = [p.name for p, t in sources.items() if "noop_max + 1" in t]
-    assert draws == ["atari.py"]
+    pinning = [str(p.relative_to(ROOT)) for p, t in sources.items() if "OMP_NUM_THREADS" in t]
+    assert pinning == ["es_atari/core/threads.py"]
+    draws = [str(p.relative_to(ROOT)) for p, t in sources.items() if "noop_max + 1" in t]
+    assert draws == ["es_atari/atari/env.py"]

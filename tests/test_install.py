@@ -1,4 +1,4 @@
-"""`make install`'s torch (issue 20): the CPU-only index on an ordinary machine, never a host
+"""`make install`'s torch: the CPU-only index on an ordinary machine, never a host
 at all when the venv or pip's local sources already have it."""
 
 from __future__ import annotations

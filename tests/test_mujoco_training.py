@@ -83,7 +83,7 @@ def test_mujoco_config_composes_typed_and_validates():
         ((*MUJOCO, "budget=mujoco_smoke", "game=Hopper", "policy.ac_bins=x"), "policy.ac_bins"),
         (
             (*MUJOCO, "game=Hopper"),  # the default budget, local: Atari's population and cap
-            "budget=local is invalid; valid: table1, mujoco_smoke with env=mujoco",
+            "budget=local is invalid; valid: table1, mujoco_smoke, humanoid with env=mujoco",
         ),
     ],
 )

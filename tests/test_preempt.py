@@ -1,4 +1,4 @@
-"""Preemptible clusters (issue 20): the scheduler's signal before a kill (SIGUSR2, submitit's
+"""Preemptible clusters: the scheduler's signal before a kill (SIGUSR2, submitit's
 default) stops a run with a checkpoint, and the resumed run is bit-identical."""
 
 from __future__ import annotations
@@ -13,8 +13,7 @@ import pytest
 from es_atari.core import checkpoint, rundir, runlog
 from es_atari.core.runlog import logged_generations
 
-from .conftest import ROOT
-from .test_resume import command, run_cli, shas
+from .conftest import PYTHON, ROOT, command, run_cli, shas
 
 GENERATIONS = "budget.generations=3"
 
@@ -40,7 +39,7 @@ def test_sigusr2_stops_with_a_checkpoint_and_resume_is_bit_identical(tmp_path, u
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 128 + signal.SIGUSR2, err  # 140
     assert "SIGUSR2: stopping after this generation" in out + err and "Traceback" not in err
-    assert "Continue with: python -m es_atari" in err
+    assert f"Continue with: {PYTHON} -m es_atari" in err
     assert runlog.read_json(d / runlog.STATUS_FILE)["state"] == "interrupted"
     # a checkpoint of the last generation
     assert checkpoint.checkpoints(d)[-1] == logged_generations(d) < 3

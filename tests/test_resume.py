@@ -1,4 +1,4 @@
-"""Checkpoints, resume, signals, damage and the Table 2 evaluation (issue 4)."""
+"""Checkpoints, resume, signals, damage and the Table 2 evaluation."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,30 +19,20 @@ import pytest
 from es_atari.core import checkpoint, runlog
 from es_atari.core.runlog import logged_generations
 
-from .conftest import ROOT, make_config, pool_worker_pids, python_m
-
-BASE = (
-    "budget=smoke",
-    "game=Pong",
-    "seed=0",
-    "backend=pool",
-    "backend.workers=1",
-    "evaluate.at_end=false",
-    "checkpoint.every=1",
+from .conftest import (
+    BASE,
+    PYTHON,
+    ROOT,
+    command,
+    make_config,
+    pool_worker_pids,
+    python_m,
+    run_cli,
+    shas,
 )
 
 
-def command(run_dir: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "es_atari", *BASE, *extra, f"hydra.run.dir={run_dir}"]
-
-
-def run_cli(run_dir: Path, *extra: str, timeout: float = 180) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        command(run_dir, *extra), capture_output=True, text=True, cwd=ROOT, timeout=timeout
-    )
-
-
-def start(run_dir: Path, *extra: str) -> subprocess.Popen:
+def start(run_dir: Path, *extra: str, env: dict[str, str] | None = None) -> subprocess.Popen:
     """The 6-generation run in the background, its output captured."""
     return subprocess.Popen(
         command(run_dir, "budget.generations=6", *extra),
@@ -51,13 +40,8 @@ def start(run_dir: Path, *extra: str) -> subprocess.Popen:
         text=True,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
+        env=None if env is None else {**os.environ, **env},
     )
-
-
-def shas(run_dir: Path) -> list[str]:
-    df = pd.read_csv(run_dir / runlog.PROGRESS_FILE)
-    assert df["generation"].tolist() == list(range(len(df)))  # no duplicate or missing rows
-    return df["theta_sha256"].tolist()
 
 
 @pytest.fixture(scope="module")
@@ -119,6 +103,19 @@ def test_a_run_killed_before_its_first_due_checkpoint_is_continued(tmp_path, ref
 
 
 @pytest.mark.slow
+def test_a_run_started_by_make_says_once_to_continue_with_make(tmp_path):
+    d = tmp_path / "run"
+    again = "make reproduce GAME=Pong BUDGET=smoke SEED=0 BACKEND=pool"
+    proc = start(d, env={"ES_ATARI_CONTINUE": again})  # as the Makefile's reproduce sets it
+    while logged_generations(d) < 1 and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert (out + err).count("Continue with") == 1 and f"Continue with: {again}\n" in err
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, signum):
     d = tmp_path / "run"
@@ -128,7 +125,7 @@ def test_signal_stops_at_a_clean_point_and_resume_matches(tmp_path, reference, s
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signum
-    assert "Continue with: python -m es_atari" in err and f"hydra.run.dir={d}" in err
+    assert f"Continue with: {PYTHON} -m es_atari" in err and f"hydra.run.dir={d}" in err
     assert "Traceback" not in err
     status = runlog.read_json(d / runlog.STATUS_FILE)
     assert status["state"] == "interrupted"

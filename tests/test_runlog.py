@@ -8,6 +8,8 @@ import pytest
 
 from es_atari.core import runlog
 
+from .conftest import PYTHON
+
 
 def row(generation: int) -> dict:
     values = dict.fromkeys(runlog.PROGRESS_COLUMNS, "")
@@ -89,7 +91,7 @@ def test_the_command_that_continues_a_sweep_job_runs_that_job_alone(tmp_path):
     OmegaConf.save(OmegaConf.create(overrides), tmp_path / ".hydra" / "overrides.yaml")
     command = RunDir(tmp_path, {}, None).resume_command()
     assert command == (
-        "python -m es_atari game=Assault seed=0 +sweep=all_games budget=survey "
+        f"{PYTHON} -m es_atari game=Assault seed=0 +sweep=all_games budget=survey "
         f"hydra.mode=RUN hydra.run.dir={tmp_path}"
     )
     OmegaConf.save(OmegaConf.create(overrides[:2]), tmp_path / ".hydra" / "overrides.yaml")
@@ -114,7 +116,7 @@ def test_the_command_that_continues_a_run_survives_the_shell_and_hydras_parser(t
     overrides = ['game="Q*Bert"', "seed=0", "+sweep=all_games", "budget=survey"]
     OmegaConf.save(OmegaConf.create(overrides), run_dir / ".hydra" / "overrides.yaml")
     argv = shlex.split(RunDir(run_dir, {}, None).resume_command())
-    assert argv[:3] == ["python", "-m", "es_atari"]
+    assert argv[:3] == [PYTHON, "-m", "es_atari"]
     parsed = {
         o.get_key_element(): o.value() for o in OverridesParser.create().parse_overrides(argv[3:])
     }
@@ -139,7 +141,7 @@ def test_a_stopped_run_without_a_checkpoint_is_not_offered_a_command_that_is_ref
     (tmp_path / ".hydra").mkdir()
     OmegaConf.save(OmegaConf.create(["game=Pong"]), tmp_path / ".hydra" / "overrides.yaml")
     note = RunDir(tmp_path, {}, None).last_checkpoint_note()
-    assert note.startswith("nothing was trained yet. Start it again with: python -m es_atari")
+    assert note.startswith(f"nothing was trained yet. Start it again with: {PYTHON} -m es_atari")
     smoke = ROOT / "runs" / "results" / "smoke" / "Pong" / "seed=0" / runlog.PROGRESS_FILE
     shutil.copy(smoke, tmp_path / runlog.PROGRESS_FILE)  # logged generations, no checkpoint
     note = RunDir(tmp_path, {}, None).last_checkpoint_note()

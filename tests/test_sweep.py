@@ -1,4 +1,4 @@
-"""Sweeps (issue 6): composition without running, and a 2-game sweep run twice."""
+"""Sweeps: composition without running, and a 2-game sweep run twice."""
 
 from __future__ import annotations
 

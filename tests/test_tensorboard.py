@@ -1,4 +1,4 @@
-"""Live curves in TensorBoard (issue 20): +logging=tensorboard writes every progress.csv row to
+"""Live curves in TensorBoard: +logging=tensorboard writes every progress.csv row to
 event files as it is written; a resumed run shows each generation once."""
 
 from __future__ import annotations
@@ -13,8 +13,7 @@ import pytest
 from es_atari.core import checkpoint, runlog, tensorboard
 from es_atari.core.runlog import logged_generations
 
-from .conftest import ROOT
-from .test_resume import command
+from .conftest import ROOT, command
 
 TB = ("+logging=tensorboard", "budget.generations=5", "checkpoint.every=2")
 

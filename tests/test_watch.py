@@ -1,4 +1,4 @@
-"""Watching and scoring any checkpoint, progress lines, sweep status (issue 20)."""
+"""Watching and scoring any checkpoint, progress lines, sweep status."""
 
 from __future__ import annotations
 
@@ -18,8 +18,7 @@ from es_atari.core import checkpoint, progress, runlog
 from es_atari.core.evaluation import CHECKPOINT_EVAL_FILE, EvaluationError, evaluate_run
 from es_atari.core.runlog import logged_generations
 
-from .conftest import ROOT, python_m
-from .test_resume import command
+from .conftest import ROOT, command, python_m
 
 VIDEO_STEPS = 30
 

@@ -1,6 +1,6 @@
 # @package _global_
 # The paper's headline task, 3D Humanoid walking (arXiv:1703.03864 §4.1, Figure 1: a score of
-# 6,000 in 10 minutes on 1,440 CPUs), on gymnasium's Humanoid-v5 (docs/mujoco.md, "Humanoid"):
+# 6,000 in 10 minutes on 1,440 CPUs), on gymnasium's Humanoid-v5 (docs/mujoco.md, "Humanoid: the paper's headline task"):
 #   python -m es_atari env=mujoco policy=mlp es=mujoco budget=humanoid game=Humanoid
 # The policy and ES settings are the reference's, openai/evolution-strategies-starter
 # configurations/humanoid.json: 256-256 tanh units (policy.args.hidden_dims), action noise 0.01,

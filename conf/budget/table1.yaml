@@ -5,14 +5,9 @@
 # Timesteps per task (budget.frames: for MuJoCo, frames are timesteps, every rollout counted,
 # evaluation rollouts included), from the paper's ES timesteps at the 100% level (Table 3,
 # analysis/reference/table3_paper.csv): 1.5x that for the four cheap tasks, so that a -v5 task
-# slower than -v1 still has room, and 1.0x for Hopper and Walker2d, 90% of the cost, so that the
-# whole table fits in about 5 hours on 2 cores. Sizing, from docs/mujoco.md's measured rollout
-# rates (steps/s, one process): HalfCheetah 4.32e6 / 14,830 = 4.9 min, Hopper 3.16e7 / 6,760 =
-# 78 min, InvertedDoublePendulum 8.09e6 / 11,390 = 11.8 min, InvertedPendulum 6.8e5 / 23,680 =
-# 0.5 min, Swimmer 2.09e6 / 10,790 = 3.2 min, Walker2d 3.79e7 / 6,200 = 102 min: 200 core-minutes
-# per seed (8.47e7 timesteps), 10.0 core-hours for 3 seeds, 5.0 h on 2 cores when both run
-# rollouts throughout (docs/mujoco.md, "What Table 1 costs here", has the caveats). A level not
-# reached within these budgets reads "not reached in N timesteps" in the report.
+# slower than -v1 still has room, and 1.0x for Hopper and Walker2d, which cost most of the
+# table's time (docs/mujoco.md, "What Table 1 costs here", has the measured rates and hours).
+# A level not reached within these budgets reads "not reached in N timesteps" in the report.
 budget:
   name: table1
   frames: ${per_game:${budget.per_game},${game}}   # this task's entry below

@@ -1,9 +1,9 @@
 """The per-step forward of the folded A3C FF network: an incremental (delta) evaluation in numba.
 
-Why: at batch 1, torch spends about 420 us per agent step on this network, more than the 4
-emulated frames the step decides (about 290 us); the fully connected layer alone reads 4 MB of
-weights per step. But consecutive Atari frames differ in few pixels (measured: 0.4% in Breakout,
-0.7% in Pong, 3.4% in Seaquest), so most of each layer's input is what it was a step before.
+Why: at batch 1, torch spends longer per agent step on this network than the emulator spends
+on the 4 frames the step decides; the fully connected layer alone reads 4 MB of weights per
+step. But consecutive Atari frames differ in few pixels, so most of each layer's input is what
+it was a step before (docs/performance.md has both measurements).
 
 The network is linear up to each ReLU, so every pre-activation can be updated by the change of
 its input alone:

@@ -173,11 +173,8 @@ def run_generations(
             _checkpoint(backend, run, driver, config)
         if stop:
             name = signal.Signals(stop["signum"]).name
-            raise Interrupted(
-                stop["signum"],
-                f"stopped by {name} after generation {generation} (checkpoint written). "
-                f"Continue with: {run.resume_command()}",
-            )
+            what = f"stopped by {name} after generation {generation} (checkpoint written)"
+            raise Interrupted(stop["signum"], what, run.resume_command())
 
 
 def _agreed(generation: int, infos: list[strategy.TellInfo]) -> strategy.TellInfo:

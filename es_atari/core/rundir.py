@@ -54,12 +54,19 @@ PACKAGES = (
 )
 
 
+# What to tell the user to run to continue a run, when a wrapper started it (the Makefile sets it
+# to its own `make reproduce ...` line); otherwise the Python command is built from the config.
+CONTINUE_ENV = "ES_ATARI_CONTINUE"
+
+
 class Interrupted(Exception):
     """Training stopped by a signal after writing a checkpoint."""
 
-    def __init__(self, signum: int, message: str) -> None:
-        super().__init__(message)
+    def __init__(self, signum: int, what: str, command: str) -> None:
+        super().__init__(f"{what}. Continue with: {command}")
         self.signum = signum
+        self.what = what  # the log's line
+        self.command = command  # printed once more by the command line, alone
         # The handler the signal had before training took it over (submitit's, which requeues
         # the job); RunDir.outcome_recorded calls it once status.json says "interrupted".
         self.chained: Callable[[int, Any], Any] | None = None
@@ -104,7 +111,11 @@ class RunDir:
         # The saved overrides are Hydra's own strings (a quoted value stays quoted); the path
         # is not: a sweep job's ends in seed=<n>, and Hydra reads a bare '=' as a syntax error.
         args.append(f"hydra.run.dir={hydra_value(str(self.path))}")
-        return shlex.join(["python", "-m", "es_atari", *args])
+        if given := os.environ.get(CONTINUE_ENV):
+            return given  # the command the run was started by (Makefile: `make reproduce`)
+        python = os.path.relpath(sys.executable)  # the venv's, which a bare `python` may not be
+        python = sys.executable if python.startswith("..") else python
+        return shlex.join([python, "-m", "es_atari", *args])
 
     def last_checkpoint_note(self) -> str:
         """What is left to continue from, and the command that does, when there is one."""
@@ -131,7 +142,7 @@ class RunDir:
         except Interrupted as e:
             with _ctrl_c_ignored():
                 self.set_status(state="interrupted")
-            log.warning("%s", e)
+            log.warning("%s", e.what)
             if e.chained is not None:  # e.g. submitit: requeue the job, then exit
                 log.warning("passing %s on to the handler it had before", _name(e.signum))
                 e.chained(e.signum, None)

@@ -1,0 +1,164 @@
+"""The Humanoid section's numbers: each Humanoid run's curve, best score and time to 6,000, and
+the paper's times to 6,000 (analysis/reference/humanoid_paper.csv).
+
+The paper's headline result (arXiv:1703.03864 §4.1, Figure 1) is 3D Humanoid walking, a score of
+6,000, in a median 10 minutes on 1,440 CPUs and 657 minutes on 18 CPU cores, against about 10
+hours for A3C on 32 cores: wall-clock on its cluster, no timesteps. Ours are read from the run
+directories only: `eval_return_mean` (the unperturbed theta, no action noise) against the
+timesteps of every rollout (`steps`, else `frames`) and the hours of training (`wall_s`), the
+run's state (a run not finished has numbers so far), its final evaluation (eval.json) and the
+machine's cores (run.json `cpus`). 6,000 counts as reached at the first logged generation at or
+above it, no interpolation. CPU-minutes (cpus x minutes) set the two kinds of machine side by
+side.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.reference import read_csv
+from analysis.runs import PIPELINE_BUDGETS, Run
+
+MUJOCO = "mujoco"
+TASK = "Humanoid"
+WALKING = 6000.0  # the paper's "3D humanoid walking" score (§4.1, Figure 1)
+STANDING = 5000.0  # what standing still for all 1,000 steps pays: 5 a step
+# Written by another module (a projection of our curve); absent: the report says nothing of it.
+PROJECTION_FILE = Path(__file__).resolve().parents[1] / "docs/figures/humanoid_projection.json"
+
+
+def _key(name: str) -> str:
+    return re.sub(r"v\d+$", "", re.sub(r"[^a-z0-9]", "", str(name).lower()))
+
+
+def is_humanoid(run: Run) -> bool:
+    """A MuJoCo run of Humanoid ("Humanoid", "Humanoid-v5", ...; not HumanoidStandup)."""
+    return run.kind == MUJOCO and _key(run.game) == _key(TASK)
+
+
+def humanoid_runs(runs: list[Run]) -> list[Run]:
+    return sorted(
+        (r for r in runs if is_humanoid(r)), key=lambda r: (r.budget, r.seed, str(r.path))
+    )
+
+
+def counted(runs: list[Run]) -> list[Run]:
+    """The learning runs: pipeline budgets (mujoco_smoke) left out."""
+    return [r for r in runs if r.budget not in PIPELINE_BUDGETS]
+
+
+@cache
+def paper() -> pd.DataFrame:
+    """The paper's times to 6,000, one row per method, with cpu_minutes (cpus x minutes)."""
+    df = read_csv("humanoid_paper.csv")
+    df["cpu_minutes"] = df["cpus"] * df["minutes_to_6000"]
+    return df
+
+
+def timesteps(progress: pd.DataFrame) -> np.ndarray:
+    """Timesteps of every rollout so far, per logged generation (`steps`, else `frames`)."""
+    if "steps" in progress and progress["steps"].notna().all():
+        return progress["steps"].to_numpy(np.float64)
+    return progress["frames"].to_numpy(np.float64)
+
+
+def curve(run: Run) -> pd.DataFrame:
+    """The logged generations with an evaluation: timesteps, hours, eval and pop means."""
+    p = run.progress
+    if not len(p):
+        return pd.DataFrame(columns=["timesteps", "hours", "eval", "pop"])
+    df = pd.DataFrame(
+        {
+            "timesteps": timesteps(p),
+            "hours": p["wall_s"].to_numpy(np.float64) / 3600,
+            "eval": p["eval_return_mean"].to_numpy(np.float64),
+            "pop": p["pop_return_mean"].to_numpy(np.float64),
+        }
+    )
+    return df.dropna(subset=["eval"]).reset_index(drop=True)
+
+
+def cpus(run: Run) -> int | None:
+    """The machine's cores as run.json records them (os.cpu_count() at the run's start)."""
+    n = run.info.get("cpus")
+    return int(n) if isinstance(n, int | float) and not isinstance(n, bool) and n > 0 else None
+
+
+def _nan(x: Any) -> Any:
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
+
+
+def numbers(run: Run, threshold: float = WALKING) -> dict[str, Any]:
+    """One run's row: state, so-far totals, best score and where, time to `threshold`, CPU-minutes,
+    final evaluation. Times and timesteps are those of the logged generation (no interpolation)."""
+    p = run.progress
+    steps = int(timesteps(p)[-1]) if len(p) else 0
+    hours = float(p["wall_s"].iloc[-1]) / 3600 if len(p) else 0.0
+    c = curve(run)
+    n = cpus(run)
+    row: dict[str, Any] = {
+        "budget": run.budget,
+        "seed": run.seed,
+        "state": run.state,
+        "finished": run.state == "finished",
+        "generations": len(p),
+        "timesteps": steps,
+        "hours": hours,
+        "cpus": n,
+        "workers": run.workers,
+        "cpu_minutes": n * hours * 60 if n else None,
+        "best": None,
+        "best_timesteps": None,
+        "best_hours": None,
+        "reached": False,
+        "reached_timesteps": None,
+        "reached_hours": None,
+        "reached_cpu_minutes": None,
+        "final_mean": None,
+        "final_std": None,
+        "final_episodes": None,
+    }
+    if len(c):
+        best = int(c["eval"].to_numpy().argmax())
+        row.update(
+            best=float(c["eval"].iloc[best]),
+            best_timesteps=int(c["timesteps"].iloc[best]),
+            best_hours=float(c["hours"].iloc[best]),
+        )
+        hit = c.index[c["eval"] >= threshold]
+        if len(hit):
+            t, h = int(c["timesteps"].iloc[hit[0]]), float(c["hours"].iloc[hit[0]])
+            row.update(
+                reached=True,
+                reached_timesteps=t,
+                reached_hours=h,
+                reached_cpu_minutes=n * h * 60 if n else None,
+            )
+    final = run.evaluation
+    if final and final.get("mean") is not None:
+        episodes = len(final.get("scores") or []) or (final.get("protocol") or {}).get("episodes")
+        row.update(
+            final_mean=float(final["mean"]),
+            final_std=float(final.get("std") or 0.0),
+            final_episodes=episodes,
+        )
+    return {k: _nan(v) for k, v in row.items()}
+
+
+def projection(path: Path | None = None) -> dict[str, Any] | None:
+    """The projection another module writes (PROJECTION_FILE); None when absent or unreadable:
+    the report then says nothing about projections."""
+    path = PROJECTION_FILE if path is None else Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and data else None
