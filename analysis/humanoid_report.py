@@ -16,6 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 
 from analysis import humanoid
 from analysis.humanoid import STANDING, WALKING
@@ -35,36 +36,56 @@ def label(run: Run) -> str:
     return f"{run.budget}, seed {run.seed}{so_far}"
 
 
-def plot(runs: list[Run], stem: Path) -> list[Path]:
-    """Two panels (timesteps, hours): per run its eval_return_mean, its population mean lighter,
-    a marker where it first reached 6,000; the 6,000 and 5,000 lines. PNG and SVG."""
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
-    top = WALKING
+def _lines(ax, runs: list[Run], column: str, scale: float, legend: bool) -> float:
+    """Each run's eval_return_mean, its population mean lighter, a circle where it first
+    reached 6,000; the highest value drawn."""
+    top = 0.0
     for i, run in enumerate(runs):
         c = humanoid.curve(run)
         if not len(c):
             continue
         color = f"C{i % 10}"
         top = max(top, float(c["eval"].max()), float(c["pop"].max()))
+        x = c[column].to_numpy(float) / scale
+        names = (
+            (f"{label(run)}: eval_return_mean", "its pop_return_mean") if legend else (None,) * 2
+        )
+        ax.plot(x, c["eval"], color=color, lw=1.4, label=names[0])
+        ax.plot(x, c["pop"], color=color, lw=1.1, alpha=0.4, label=names[1])
         hit = c[c["eval"] >= WALKING].head(1)
-        for ax, (column, scale, _) in zip(axes, AXES, strict=True):
-            x = c[column].to_numpy(float) / scale
-            ax.plot(x, c["eval"], color=color, lw=1.4, label=f"{label(run)}: eval_return_mean")
-            ax.plot(x, c["pop"], color=color, lw=1.0, alpha=0.4, label="  its pop_return_mean")
-            if len(hit):
-                ax.plot(hit[column] / scale, hit["eval"], "o", color=color, ms=6)
-    for ax, (_, _, xlabel) in zip(axes, AXES, strict=True):
+        if len(hit):
+            ax.plot(hit[column] / scale, hit["eval"], "o", color=color, ms=6)
+    return top
+
+
+def plot(runs: list[Run], stem: Path) -> list[Path]:
+    """Two panels (timesteps, hours): per run its eval_return_mean, its population mean lighter,
+    a circle where it first reached 6,000; the 6,000 and 5,000 lines; when every curve stays
+    far below them, an inset with the curves at their own scale. PNG and SVG."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.0))
+    for n, (ax, (column, scale, xlabel)) in enumerate(zip(axes, AXES, strict=True)):
+        top = _lines(ax, runs, column, scale, legend=n == 0)
         ax.axhline(WALKING, color="k", ls="--", lw=1, label="6,000: the paper's walking score")
         ax.axhline(STANDING, color="0.5", ls=":", lw=1.2, label="5,000: standing still (5 a step)")
-        ax.set_ylim(min(0.0, ax.get_ylim()[0]), top * 1.08)
+        ax.set_ylim(min(0.0, ax.get_ylim()[0]), max(top, WALKING) * 1.08)
         ax.set_xlim(left=0)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("episode return")
+        ax.yaxis.set_major_formatter(matplotlib.ticker.StrMethodFormatter("{x:,.0f}"))
         ax.grid(alpha=0.3)
+        if 0 < top < STANDING / 2:  # the curves at their own scale, in the space below 5,000
+            inset = ax.inset_axes((0.09, 0.2, 0.88, 0.52))
+            _lines(inset, runs, column, scale, legend=False)
+            inset.set_xlim(left=0)
+            inset.set_title("the same, at its own scale", fontsize=7)
+            inset.tick_params(labelsize=7)
+            inset.grid(alpha=0.3)
     axes[0].set_title("Humanoid-v5 against timesteps")
-    axes[1].set_title("Humanoid-v5 against hours (measured here)")
-    axes[0].legend(fontsize=7, loc="center right")
-    fig.tight_layout()
+    axes[1].set_title("Humanoid-v5 against hours (measured on this machine)")
+    fig.legend(
+        *axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=7, frameon=False
+    )
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     fig.savefig(paths[0], dpi=110)
     fig.savefig(paths[1], metadata={"Date": None})
@@ -94,7 +115,7 @@ def cpu_minutes_to(row: dict[str, Any]) -> str:
         return "unknown (no cpus in run.json)"
     if row["reached"]:
         return _n(row["reached_cpu_minutes"])
-    return f"not reached in {_n(row['cpu_minutes'])}"
+    return f"not reached in {_n(row['cpu_minutes'])}{'' if row['finished'] else ' so far'}"
 
 
 def state(row: dict[str, Any]) -> str:
@@ -119,11 +140,10 @@ def comparison_md(rows: list[dict[str, Any]]) -> str:
     out = []
     for p in humanoid.paper().itertuples():
         about = "about " if p.approximate else ""
-        median = f", median of {int(p.runs)} runs" if p.statistic == "median" else ""
         out.append(
             [
                 p.method,
-                f"wall-clock on the paper's cluster{median} ({p.note})",
+                p.measured,
                 f"{p.cpus:,}",
                 f"{about}{p.minutes_to_6000:,} min ({p.minutes_to_6000 / 60:.2f} h)",
                 f"{about}{p.cpu_minutes:,}",

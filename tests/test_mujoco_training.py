@@ -302,7 +302,13 @@ def test_a_humanoid_smoke_run_is_the_same_on_serial_and_pool(tmp_path):
 
 def test_a_video_of_a_mujoco_run_plays_in_a_browser_and_changes_no_score(runs, tmp_path):
     av = pytest.importorskip("av")
-    from es_atari.core.evaluation import evaluate_run
+    from es_atari.core.evaluation import EvaluationError, evaluate_run
+    from es_atari.mujoco.evaluation import check_offscreen_gl
+
+    try:  # a machine without Debian's headless OpenGL (.ci/run installs it)
+        check_offscreen_gl()
+    except EvaluationError as e:
+        pytest.skip(str(e))
 
     d = runs["serial"]
     plain = evaluate_run(d, ["evaluate.episodes=2", f"evaluate.out={tmp_path / 'plain'}"])
