@@ -98,7 +98,7 @@ class StandIn:
         from es_atari.core.strategy import TellInfo
 
         digest = hashlib.sha256(np.ascontiguousarray(returns).tobytes()).hexdigest()
-        return TellInfo(generation, digest, 30.4, 0.01, 47.0)  # sizes as a real update's
+        return TellInfo(digest, 30.4, 0.01, 47.0)  # sizes as a real update's
 
 
 # --- the namespace ----------------------------------------------------------------------------

@@ -95,7 +95,7 @@ class Replica(ReplicaCore):
         cfg = self.config = spec.config
         self.env = make_env(cfg, spec.ale_id)
         self.policy = run_policy(cfg, self.env.n_actions, spec.run_dir)
-        self.reference_batch = self.policy.reference_batch
+        self.run_state = self.policy.reference_batch  # the VBN batch: a resume must find it
         init = None if spec.resume_from else self.policy.init_theta(cfg.seed)
         self.start_es(cfg, init, spec.resume_from, self.policy.num_params)
 

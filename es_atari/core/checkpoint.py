@@ -60,7 +60,7 @@ def _paths(run_dir: Path, generation: int) -> tuple[Path, Path]:
     return base.with_suffix(".npz"), base.with_suffix(".json")
 
 
-def save_replica_state(path: Path, state: ESState, reference_batch: np.ndarray) -> str:
+def save_replica_state(path: Path, state: ESState, run_state: np.ndarray) -> str:
     """Write the replica's part (in the replica's process); return the file's sha256."""
     buf = io.BytesIO()
     np.savez(
@@ -70,7 +70,7 @@ def save_replica_state(path: Path, state: ESState, reference_batch: np.ndarray) 
         adam_v=state.adam.v,
         adam_t=np.int64(state.adam.t),
         generation=np.int64(state.generation),
-        reference_batch=reference_batch,
+        reference_batch=run_state,  # the key the first checkpoints were written with
     )
     data = buf.getvalue()
     runlog.write_bytes(Path(path), data)

@@ -38,11 +38,11 @@ class Closable(Protocol):
 
 
 class ReplicaCore:
-    """The ES side of a replica. A subclass sets `env` and `reference_batch` (what a checkpoint
+    """The ES side of a replica. A subclass sets `env` and `run_state` (what a checkpoint
     stores beside the state: Atari's VBN batch; MuJoCo has none) and calls `start_es`."""
 
     env: Closable
-    reference_batch: np.ndarray
+    run_state: np.ndarray  # fixed for the run, checked on resume (Atari: the VBN batch)
 
     def start_es(
         self, config: Config, init_theta: np.ndarray | None, resume_from: str | None, size: int
@@ -57,7 +57,7 @@ class ReplicaCore:
             self.state = strategy.init_state(init_theta)
             return
         self.state, batch = checkpoint.load_replica_state(Path(resume_from))
-        if self.state.theta.shape != (size,) or not np.array_equal(batch, self.reference_batch):
+        if self.state.theta.shape != (size,) or not np.array_equal(batch, self.run_state):
             raise RuntimeError(f"checkpoint {resume_from} does not belong to this run")
 
     def theta_sha256(self) -> str:
@@ -84,7 +84,7 @@ class ReplicaCore:
 
     def save_checkpoint(self, path: str) -> str:
         """Write this replica's ES state; return the file's sha256."""
-        return checkpoint.save_replica_state(Path(path), self.state, self.reference_batch)
+        return checkpoint.save_replica_state(Path(path), self.state, self.run_state)
 
     def save_theta(self, path: str) -> None:
         runlog.save_array(Path(path), self.state.theta)

@@ -81,7 +81,6 @@ class ESState:
 
 @dataclass(frozen=True)
 class TellInfo:
-    generation: int  # the generation that was just applied
     theta_sha256: str
     theta_norm: float
     update_norm: float
@@ -191,7 +190,6 @@ def tell(
     new_theta = theta + step
     new_state = replace(state, theta=new_theta, adam=adam, generation=state.generation + 1)
     info = TellInfo(
-        generation=state.generation,
         theta_sha256=sha256_of(new_theta),
         theta_norm=_norm(new_theta),
         update_norm=_norm(step),

@@ -35,7 +35,7 @@ from es_atari.mujoco.obstat import ObNorm, ObStat
 from es_atari.mujoco.policy import MLP
 from es_atari.mujoco.tasks import ControlTask, task
 
-NO_REFERENCE_BATCH = np.zeros((0,), np.uint8)  # a checkpoint's VBN slot: no VBN for MuJoCo
+NO_RUN_STATE = np.zeros((0,), np.uint8)  # a checkpoint's slot for Atari's VBN batch: empty
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,7 @@ def make_policy(config: Config, game: ControlTask, env: MujocoEnv | None = None)
 class MujocoReplica(ReplicaCore):
     """A MuJoCo replica: the env, the MLP and the observation normalisation in force."""
 
-    reference_batch = NO_REFERENCE_BATCH
+    run_state = NO_RUN_STATE
 
     def __init__(self, spec: MujocoSpec) -> None:
         cfg = self.config = spec.config
