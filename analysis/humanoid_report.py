@@ -261,7 +261,8 @@ def write_section(
             md.append(
                 "Each run a colour: `eval_return_mean` (solid), the population's mean return "
                 "(lighter); a circle where a run first reached 6,000; dashed, 6,000; dotted, "
-                "5,000. Left against timesteps, right against hours on this machine.\n"
+                "5,000; where every curve stays below 2,500, an inset draws them at their own "
+                "scale. Left against timesteps, right against hours on this machine.\n"
             )
         md.append(
             "Time to 6,000, the paper's rows beside ours. The paper's times are wall-clock on "
