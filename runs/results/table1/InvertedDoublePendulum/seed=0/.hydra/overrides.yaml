@@ -1,0 +1,4 @@
+- seed=0
+- game=InvertedDoublePendulum
+- +sweep=mujoco_table1
+- backend.workers=1
