@@ -138,6 +138,19 @@ def test_an_actor_killed_mid_generation_costs_nothing(tmp_path, serial):
 
 @needs_cluster
 @pytest.mark.slow
+def test_sigterm_under_ray_stops_with_a_checkpoint_and_resumes_bit_for_bit(tmp_path, serial):
+    d = tmp_path / "run"
+    in_cluster("sigterm", str(d), timeout=420)
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["returncode"] == 128 + signal.SIGTERM, report["stderr"]  # 143, as on the pool
+    assert "Traceback" not in report["stderr"] and "Continue with" in report["stderr"]
+    assert report["state"] == "interrupted"
+    assert report["checkpoint"] == report["logged"] >= 1  # a checkpoint at the stop
+    assert report["resumed"] == 0 and shas(d) == shas(serial)
+
+
+@needs_cluster
+@pytest.mark.slow
 def test_a_mujoco_run_on_the_cluster_matches_serial(tmp_path):
     from es_atari.core.loop import train
 
@@ -200,6 +213,29 @@ def _sweep_twice(address: str, sweep_dir: Path) -> dict:
     return out
 
 
+def _sigterm_then_resume(run_dir: Path, address: str, report: dict) -> None:
+    from es_atari.core import checkpoint, runlog
+
+    cli = [
+        *(sys.executable, "-m", "es_atari", *SMOKE, "backend=ray", f"backend.address={address}"),
+        *(f"budget.generations={GENERATIONS}", f"hydra.run.dir={run_dir}"),
+    ]
+    proc = subprocess.Popen(
+        cli, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    deadline = time.time() + 240
+    while runlog.logged_generations(run_dir) < 1 and proc.poll() is None:
+        assert time.time() < deadline, "no generation logged in 240 s"
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=240)
+    report.update(returncode=proc.returncode, stderr=err[-3000:])
+    report["state"] = runlog.read_json(run_dir / runlog.STATUS_FILE)["state"]
+    report["checkpoint"] = checkpoint.checkpoints(run_dir)[-1]
+    report["logged"] = runlog.logged_generations(run_dir)
+    report["resumed"] = subprocess.run(cli, cwd=ROOT, capture_output=True, timeout=300).returncode
+
+
 def _scenario(name: str, run_dir: Path, address: str, report: dict) -> None:
     import functools
 
@@ -211,6 +247,9 @@ def _scenario(name: str, run_dir: Path, address: str, report: dict) -> None:
 
     from .workers import Counter
 
+    if name == "sigterm":  # the command line, stopped as a scheduler stops a job, then resumed
+        _sigterm_then_resume(run_dir, address, report)
+        return
     if name == "mujoco":  # 2 actors, one per node, as in "train"
         train(make_config(*MUJOCO_SMOKE, "backend=ray", f"backend.address={address}"), run_dir)
         return

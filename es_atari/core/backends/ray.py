@@ -29,8 +29,10 @@ import logging
 import os
 import pickle
 import re
+import signal
+import threading
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,10 +53,29 @@ def _dumps(obj: object) -> bytes:
     return pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
 
 
+@contextlib.contextmanager
+def _signal_handlers_kept() -> Iterator[None]:
+    """The driver's SIGINT and SIGTERM handlers as they were before the block: the training
+    loop's stop at the end of a generation (es_atari/core/rundir.py `stop_signals`), which
+    ray.init replaces with its own (SIGTERM: exit at once, with a traceback)."""
+    names = (signal.SIGINT, signal.SIGTERM)
+    before = {sig: signal.getsignal(sig) for sig in names}
+    try:
+        yield
+    finally:
+        if threading.current_thread() is threading.main_thread():
+            for sig, handler in before.items():
+                if handler is not None:
+                    signal.signal(sig, handler)
+
+
 class _Shell:
     """What runs in an actor's process: one worker built by the factory."""
 
     def __init__(self, factory: Callable[[], Any]) -> None:
+        # Slurm's warning before a time limit or preemption reaches every process of the job;
+        # the driver checkpoints, an actor must not die of it (as a pool worker does not)
+        signal.signal(signal.SIGUSR2, signal.SIG_IGN)
         pin_threads()
         self.worker = factory()
 
@@ -135,10 +156,11 @@ class RayBackend(Replacing):
         # Actors' own output (the emulator's banner, per actor) stays in Ray's session logs;
         # their errors reach the driver as exceptions, in one line.
         kwargs: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
-        if address is None:  # "local": a new instance, never a cluster found on the machine
-            ray.init(address="local", include_dashboard=False, **kwargs)
-        else:
-            ray.init(address=address, **kwargs)
+        with _signal_handlers_kept():  # ray.init takes SIGINT and SIGTERM for itself
+            if address is None:  # "local": a new instance, never a cluster found on the machine
+                ray.init(address="local", include_dashboard=False, **kwargs)
+            else:
+                ray.init(address=address, **kwargs)
         self._started_ray = True
 
     def _count(self, workers: int | None) -> int:
