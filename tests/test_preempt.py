@@ -67,7 +67,7 @@ def test_the_handler_the_signal_had_before_runs_after_the_checkpoint(tmp_path, m
         ):
             signal.raise_signal(signal.SIGUSR2)
             assert stop == {"signum": signal.SIGUSR2} and calls == []  # only asked to stop
-            raise rundir.Interrupted(stop["signum"], "stopped (checkpoint written)")
+            raise rundir.Interrupted(stop["signum"], "stopped (checkpoint written)", "rerun")
         assert calls == [(signal.SIGUSR2, "interrupted")]
         assert signal.getsignal(signal.SIGUSR2) is submitit_like  # restored
         # SIGINT's previous handler (Python's KeyboardInterrupt) is not chained
@@ -77,7 +77,7 @@ def test_the_handler_the_signal_had_before_runs_after_the_checkpoint(tmp_path, m
             rundir.stop_signals() as stop,
         ):
             signal.raise_signal(signal.SIGINT)
-            raise rundir.Interrupted(stop["signum"], "stopped")
+            raise rundir.Interrupted(stop["signum"], "stopped", "rerun")
         assert len(calls) == 1
     finally:
         signal.signal(signal.SIGUSR2, previous)
