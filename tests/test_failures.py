@@ -17,6 +17,7 @@ import pytest
 
 from es_atari.core import checkpoint, runlog, strategy
 from es_atari.core.backends import WorkerError, make_backend
+from es_atari.core.backends.recovery import Deadline
 from es_atari.core.config import load_run_config
 from es_atari.core.kinds import kind_name
 from es_atari.core.loop import train
@@ -62,6 +63,31 @@ def test_unknown_message_kind_and_unknown_method_are_errors(pool):
     with pytest.raises(WorkerError, match=r"Sleeper has no method 'nope'"):
         pool._workers[1].send(("call", "nope"))
         pool._workers[1].recv()
+
+
+def test_a_silent_worker_is_killed_at_the_deadline_not_waited_for():
+    backend = make_backend("pool", functools.partial(Sleeper, "w"), 2, deadline=Deadline(1.0))
+    try:
+        victim = backend._workers[1]
+        os.kill(victim.process.pid, signal.SIGSTOP)  # alive, and never answering
+        started = time.monotonic()
+        with pytest.raises(WorkerError) as e:
+            backend.map([0.1] * 4)
+        assert time.monotonic() - started < 10  # the deadline, not forever
+        assert str(e.value).startswith(f"worker 1 (pid {victim.process.pid}) was silent for 1 s")
+        assert not victim.process.is_alive()
+    finally:
+        backend.close()
+
+
+def test_the_deadline_follows_the_slowest_answer():
+    deadline = Deadline(factor=10, minimum=60, first=600)
+    assert deadline.seconds() == 600  # nothing timed yet
+    deadline.timed(2.0)
+    assert deadline.seconds() == 60  # 10 x 2 s, at least 60
+    deadline.timed(30.0)
+    assert deadline.seconds() == 300
+    assert Deadline(fixed=5.0, first=600).seconds() == 5.0
 
 
 def test_a_killed_worker_is_an_error_naming_it_not_a_hang(pool):
@@ -115,9 +141,12 @@ def test_a_replacement_that_disagrees_and_too_many_deaths_stop_in_one_line(tmp_p
         backend.close()
 
 
-def _kill_a_worker_after(proc: subprocess.Popen, run_dir: Path, generations: int) -> list[int]:
-    """SIGKILL one of the run's worker processes once `generations` rows are logged (the next
-    generation under way); the pid killed, in a list the thread fills."""
+def _kill_a_worker_after(
+    proc: subprocess.Popen, run_dir: Path, generations: int, signum: int = signal.SIGKILL
+) -> list[int]:
+    """Send `signum` (SIGKILL; SIGSTOP: alive and silent) to one of the run's worker processes
+    once `generations` rows are logged (the next generation under way); the pid, in a list the
+    thread fills."""
     killed: list[int] = []
 
     def kill() -> None:
@@ -132,7 +161,7 @@ def _kill_a_worker_after(proc: subprocess.Popen, run_dir: Path, generations: int
         workers = pool_worker_pids(proc.pid)
         if workers and proc.poll() is None:
             killed.append(workers[-1])
-            os.kill(workers[-1], signal.SIGKILL)
+            os.kill(workers[-1], signum)
 
     threading.Thread(target=kill, daemon=True).start()
     return killed
@@ -155,6 +184,25 @@ def test_a_pool_worker_killed_mid_run_changes_no_parameter(tmp_path, reference):
     assert df["worker_failures"].sum() == 1, df["worker_failures"].tolist()
     (line,) = [x for x in out.splitlines() if f"(pid {killed[0]}) died" in x]
     assert "dealt again" in line and "started in its place" in line
+
+
+def test_a_pool_worker_stopped_mid_run_costs_one_failure_and_the_deadline(tmp_path, reference):
+    """SIGSTOP, not SIGKILL: the worker is alive and never answers. Past backend.deadline_s it
+    is killed and replaced, its task dealt again: the uninterrupted run's parameters."""
+    d = tmp_path / "run"
+    cmd = [*command(d, "budget.generations=6", "backend.workers=2", "backend.deadline_s=20")]
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
+    stopped = _kill_a_worker_after(proc, d, 2, signal.SIGSTOP)
+    out, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, out[-2000:]
+    assert stopped, "no worker was stopped"
+    assert shas(d) == shas(reference)
+    df = pd.read_csv(d / runlog.PROGRESS_FILE)
+    assert df["worker_failures"].sum() == 1, df["worker_failures"].tolist()
+    (line,) = [x for x in out.splitlines() if f"(pid {stopped[0]}) was silent for" in x]
+    assert "killed as hung" in line and "dealt again" in line
 
 
 def _nan_step(adam, grad, params):

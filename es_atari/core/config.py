@@ -83,6 +83,13 @@ class BackendConfig:
     address: str | None = None  # ray: a cluster to join (auto, host:port, ray://...); None: local
     actors: int | None = None  # ray: None means the cluster's CPUs / cpus_per_actor
     cpus_per_actor: float = 1.0  # ray
+    # pool: how long a worker may take to answer before it is taken for hung (alive, silent),
+    # killed and replaced, its task dealt again. null: `deadline_factor` times the slowest answer
+    # so far, at least `deadline_min_s`; `deadline_first_s` until one answer has been timed
+    deadline_s: float | None = None
+    deadline_factor: float = 10.0
+    deadline_min_s: float = 60.0
+    deadline_first_s: float = 600.0
 
 
 @dataclass

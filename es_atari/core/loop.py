@@ -35,6 +35,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from es_atari.core import checkpoint, kinds, rundir, runlog, strategy, tensorboard
 from es_atari.core.backends import Backend, CapacityError, WorkerError, make_backend
+from es_atari.core.backends.recovery import Deadline
 from es_atari.core.checkpoint import DriverState
 from es_atari.core.config import Config, default_workers, es_params, to_config
 from es_atari.core.generation import Generation, NonFiniteError
@@ -102,6 +103,9 @@ def _train(
             node_setup=node_setup,
             address=be.address,
             cpus_per_worker=be.cpus_per_actor,
+            deadline=Deadline(
+                be.deadline_s, be.deadline_factor, be.deadline_min_s, be.deadline_first_s
+            ),
         )
         try:
             shas = backend.broadcast("theta_sha256")

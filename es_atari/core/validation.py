@@ -93,6 +93,16 @@ class Checks:
             "an integer >= 1, or null for the cluster's CPUs / backend.cpus_per_actor",
         )
         self.number("backend.cpus_per_actor", be.cpus_per_actor, "> 0", be.cpus_per_actor > 0)
+        self.need(
+            be.deadline_s is None or (math.isfinite(be.deadline_s) and be.deadline_s > 0),
+            "backend.deadline_s",
+            be.deadline_s,
+            "null (from the run's slowest answers) or a number of seconds > 0",
+        )
+        self.number("backend.deadline_factor", be.deadline_factor, ">= 1", be.deadline_factor >= 1)
+        for key in ("deadline_min_s", "deadline_first_s"):
+            value = getattr(be, key)
+            self.number(f"backend.{key}", value, "> 0", value > 0)
         self.integer("checkpoint.every", cfg.checkpoint.every, 1)
         self.integer("checkpoint.keep", cfg.checkpoint.keep, 1)
         validate_evaluation(cfg.evaluate)

@@ -32,7 +32,10 @@ driver's checksum).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from es_atari.core.backends.recovery import Deadline
 
 BACKENDS = ("serial", "pool", "ray")
 
@@ -76,6 +79,7 @@ def make_backend(
     node_setup: Callable[[], Any] | None = None,
     address: str | None = None,
     cpus_per_worker: float = 1.0,
+    deadline: Deadline | None = None,
 ) -> Backend:
     """`workers`: how many (ray: None is the cluster's CPUs / cpus_per_worker). max_failures 0
     stops at the first death, as a backend without recovery does."""
@@ -86,7 +90,7 @@ def make_backend(
     if name == "pool":
         from es_atari.core.backends.pool import PoolBackend
 
-        return PoolBackend(factory, workers, max_failures, restart)
+        return PoolBackend(factory, workers, max_failures, restart, deadline)
     if name == "ray":
         from es_atari.core.backends.ray import RayBackend
 

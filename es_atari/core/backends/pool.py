@@ -29,6 +29,7 @@ import contextlib
 import multiprocessing
 import pickle
 import signal
+import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -37,7 +38,14 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from es_atari.core.backends import WorkerDied, WorkerError, remote_method
-from es_atari.core.backends.recovery import READY, Recovery, Replacing, Replayed, Restart
+from es_atari.core.backends.recovery import (
+    READY,
+    Deadline,
+    Recovery,
+    Replacing,
+    Replayed,
+    Restart,
+)
 from es_atari.core.threads import pin_threads, single_threaded_children
 
 MESSAGE_KINDS = ("run", "call", "stop")
@@ -116,6 +124,8 @@ class _Worker:
         self.bytes = 0
         self.replay = deque(replay)
         self.awaiting: Replayed | None = READY  # the first reply says it is built
+        self.since = time.monotonic()  # when it was last sent something (or started)
+        self.silent_for: float | None = None  # set when it was killed for its silence
 
     @property
     def name(self) -> str:
@@ -130,8 +140,25 @@ class _Worker:
             self.bytes += _send(self.conn, msg)
         except OSError:
             raise self._died() from None
+        self.since = time.monotonic()
 
-    def recv(self) -> Any:
+    def overdue(self, deadline: float) -> bool:
+        """Silent for longer than `deadline` since it was last sent something: killed, so that
+        its pipe closes and the next read finds it dead (a stopped or deadlocked process would
+        otherwise hold the run forever)."""
+        silent = time.monotonic() - self.since
+        if silent <= deadline or not self.process.is_alive():
+            return False
+        self.silent_for = silent
+        self.process.kill()
+        return True
+
+    def recv(self, deadline: float | None = None) -> Any:
+        """The next reply; a worker silent past `deadline` seconds is killed and counts dead."""
+        if deadline is not None:
+            while not self.conn.poll(max(0.0, self.since + deadline - time.monotonic())):
+                if self.overdue(deadline):
+                    break
         try:
             data = self.conn.recv_bytes()
         except (EOFError, OSError):
@@ -145,6 +172,11 @@ class _Worker:
 
     def _died(self) -> WorkerDied:
         self.process.join(timeout=5)
+        if self.silent_for is not None:
+            return WorkerDied(
+                f"{self.name} was silent for {self.silent_for:.0f} s (past the deadline, "
+                "backend.deadline_s): killed as hung"
+            )
         return WorkerDied(f"{self.name} died with {_exit_status(self.process.exitcode)}")
 
     def stop(self) -> None:
@@ -169,7 +201,9 @@ class PoolBackend(Replacing):
         workers: int | None,
         max_failures: int = 0,
         restart: Restart | None = None,
+        deadline: Deadline | None = None,
     ) -> None:
+        self._deadline = deadline or Deadline()
         if workers is None or workers < 1:
             raise ValueError(f"workers={workers}; valid: an integer >= 1")
         single_threaded_children()
@@ -211,12 +245,17 @@ class PoolBackend(Replacing):
     def _advance(self, worker: _Worker) -> None:
         """Take one reply of a joining worker; send it the next call it must replay."""
         assert worker.awaiting is not None
-        self._recovery.check(worker.name, worker.awaiting, worker.recv())
+        self._recovery.check(worker.name, worker.awaiting, worker.recv(self._wait_for(worker)))
         if worker.replay:
             call = worker.awaiting = worker.replay.popleft()
             worker.send(("call", call.method, *call.args))
         else:
             worker.awaiting = None
+
+    def _wait_for(self, worker: _Worker) -> float:
+        """Its deadline: building a worker (torch, the table, a checkpoint) takes the first."""
+        deadline = self._deadline.seconds()
+        return max(deadline, self._deadline.first) if worker.awaiting is READY else deadline
 
     def _join(self, slot: int) -> None:
         """Wait until the worker in `slot` has joined, replacing it while it dies."""
@@ -233,7 +272,7 @@ class PoolBackend(Replacing):
             worker = self._workers[slot]
             try:
                 worker.send(msg)
-                return worker.recv()
+                return worker.recv(self._deadline.seconds())
             except WorkerDied as e:
                 self._replace(slot, e, 0)
 
@@ -259,8 +298,15 @@ class PoolBackend(Replacing):
         for slot in range(self.workers):
             deal(slot)
         while busy or (pending and any(w.joining for w in self._workers)):
-            conns = {w.conn: w.index for w in self._workers if w.index in busy or w.joining}
-            for conn in wait(list(conns)):
+            waiting = [w for w in self._workers if w.index in busy or w.joining]
+            conns = {w.conn: w.index for w in waiting}
+            due = min(w.since + self._wait_for(w) for w in waiting)
+            ready = wait(list(conns), timeout=max(0.0, due - time.monotonic()))
+            if not ready:  # a worker silent past its deadline: killed, read as dead next
+                for w in waiting:
+                    w.overdue(self._wait_for(w))
+                continue
+            for conn in ready:
                 slot = conns[conn]  # type: ignore[index]
                 worker = self._workers[slot]
                 try:
@@ -268,6 +314,7 @@ class PoolBackend(Replacing):
                         self._advance(worker)
                     else:
                         results[busy[slot]] = worker.recv()
+                        self._deadline.timed(time.monotonic() - worker.since)
                         del busy[slot]
                 except WorkerDied as e:
                     lost = slot in busy
@@ -293,7 +340,9 @@ class PoolBackend(Replacing):
         for slot in range(self.workers):
             if slot in sent:
                 try:
-                    answers.append(self._workers[slot].recv())
+                    worker = self._workers[slot]
+                    answers.append(worker.recv(self._deadline.seconds()))
+                    self._deadline.timed(time.monotonic() - worker.since)
                     continue
                 except WorkerDied as e:
                     self._replace(slot, e, 0)

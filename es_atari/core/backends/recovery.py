@@ -118,6 +118,30 @@ class Recovery:
         )
 
 
+@dataclass
+class Deadline:
+    """How long a worker may stay silent on a task or a call before it is taken for hung: a
+    fixed number of seconds, or `factor` times the slowest answer timed so far (at least
+    `minimum`; `first` until one is timed). Episode lengths vary by orders of magnitude between
+    kinds and budgets; the run's own answers say what is slow for it."""
+
+    fixed: float | None = None
+    factor: float = 10.0
+    minimum: float = 60.0
+    first: float = 600.0
+    slowest: float = 0.0
+
+    def seconds(self) -> float:
+        if self.fixed is not None:
+            return self.fixed
+        if self.slowest == 0.0:
+            return self.first
+        return max(self.minimum, self.factor * self.slowest)
+
+    def timed(self, seconds: float) -> None:
+        self.slowest = max(self.slowest, seconds)
+
+
 class Replacing:
     """What the pool and the Ray backend share above their transports: calls, which are never
     replayed, and the counters the training log reads."""
