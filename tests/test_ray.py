@@ -138,6 +138,20 @@ def test_an_actor_killed_mid_generation_costs_nothing(tmp_path, serial):
 
 @needs_cluster
 @pytest.mark.slow
+def test_an_actor_stopped_mid_generation_costs_one_failure_and_the_deadline(tmp_path, serial):
+    d = tmp_path / "run"
+    out = in_cluster("stop", str(d), timeout=420)
+    stopped = json.loads((tmp_path / "report.json").read_text())["killed"]
+    assert shas(d) == shas(serial)
+    df = pd.read_csv(d / "progress.csv")
+    assert df["worker_failures"].sum() == 1, df["worker_failures"].tolist()
+    log = out.stdout + out.stderr
+    (line,) = [x for x in log.splitlines() if f"(pid {stopped} on 127.0.0.1) was silent" in x]
+    assert "killed as hung" in line and "task(s) dealt again" in line
+
+
+@needs_cluster
+@pytest.mark.slow
 def test_sigterm_under_ray_stops_with_a_checkpoint_and_resumes_bit_for_bit(tmp_path, serial):
     d = tmp_path / "run"
     in_cluster("sigterm", str(d), timeout=420)
@@ -178,7 +192,9 @@ def _actor_pids() -> list[int]:
     return sorted(found)
 
 
-def _kill_an_actor_mid_generation(run_dir: Path, report: dict) -> None:
+def _kill_an_actor_mid_generation(
+    run_dir: Path, report: dict, signum: int = signal.SIGKILL
+) -> None:
     deadline = time.time() + 180
     progress = run_dir / "progress.csv"
     while time.time() < deadline:
@@ -188,7 +204,7 @@ def _kill_an_actor_mid_generation(run_dir: Path, report: dict) -> None:
     time.sleep(0.3)  # generation 2 is under way
     victim = _actor_pids()[-1]
     report["killed"] = victim
-    os.kill(victim, signal.SIGKILL)
+    os.kill(victim, signum)
 
 
 def _sweep_twice(address: str, sweep_dir: Path) -> dict:
@@ -247,6 +263,23 @@ def _scenario(name: str, run_dir: Path, address: str, report: dict) -> None:
 
     from .workers import Counter
 
+    if name == "stop":  # an actor alive and silent mid-run: the deadline, not a hang
+        threading.Thread(
+            target=_kill_an_actor_mid_generation,
+            args=(run_dir, report, signal.SIGSTOP),
+            daemon=True,
+        ).start()
+        train(
+            make_config(
+                *SMOKE,
+                "backend=ray",
+                f"backend.address={address}",
+                f"budget.generations={GENERATIONS}",
+                "backend.deadline_s=20",
+            ),
+            run_dir,
+        )
+        return
     if name == "sigterm":  # the command line, stopped as a scheduler stops a job, then resumed
         _sigterm_then_resume(run_dir, address, report)
         return

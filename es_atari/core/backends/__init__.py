@@ -102,6 +102,7 @@ def make_backend(
             node_setup=node_setup,
             max_failures=max_failures,
             restart=restart,
+            deadline=deadline,
         )
     raise ValueError(f"backend={name!r}; valid: {', '.join(BACKENDS)}")
 

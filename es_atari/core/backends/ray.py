@@ -31,6 +31,7 @@ import pickle
 import re
 import signal
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -41,7 +42,7 @@ from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from es_atari.core.backends import CapacityError, WorkerDied, WorkerError, remote_method
-from es_atari.core.backends.recovery import Recovery, Replacing, Replayed, Restart
+from es_atari.core.backends.recovery import Deadline, Recovery, Replacing, Replayed, Restart
 from es_atari.core.threads import THREAD_ENV, pin_threads
 
 log = logging.getLogger("es_atari")
@@ -103,6 +104,7 @@ class _Slot:
     node: str = ""
     bytes: int = 0
     unchecked: list[tuple[Any, Replayed]] = field(default_factory=list)  # replayed, not yet read
+    silent_for: float | None = None  # set when it was killed for its silence
 
 
 class RayBackend(Replacing):
@@ -120,7 +122,9 @@ class RayBackend(Replacing):
         node_setup: Callable[[], Any] | None = None,
         max_failures: int = 0,
         restart: Restart | None = None,
+        deadline: Deadline | None = None,
     ) -> None:
+        self._deadline = deadline or Deadline()
         self._started_ray = False
         self._slots: list[_Slot] = []
         self._node_setup = node_setup
@@ -241,21 +245,40 @@ class RayBackend(Replacing):
         self._setup_nodes([(node, ip)])
 
     def _error(self, slot: _Slot, e: Exception) -> WorkerError:
+        if slot.silent_for is not None:
+            return WorkerDied(
+                f"{slot.name} was silent for {slot.silent_for:.0f} s (past the deadline, "
+                "backend.deadline_s): killed as hung"
+            )
         if isinstance(e, RayActorError) and not e.actor_init_failed:
             return WorkerDied(f"{slot.name} died: {_death(e)}")
         cause = e.cause if isinstance(e, RayTaskError) else e
         return WorkerError(f"{slot.name} failed: {_summary(cause)}", str(e))
+
+    def _silenced(self, slot: _Slot, seconds: float) -> None:
+        """An actor silent past its deadline: killed, so that what it owes fails as a death."""
+        slot.silent_for = seconds
+        with contextlib.suppress(Exception):
+            ray.kill(slot.handle, no_restart=True)
+
+    def _get(self, slot: _Slot, ref: Any) -> Any:
+        deadline = self._deadline.seconds()
+        try:
+            return ray.get(ref, timeout=deadline)
+        except GetTimeoutError:
+            self._silenced(slot, deadline)
+            return ray.get(ref)  # the kill makes it fail at once
 
     def _result(self, slot: _Slot, ref: Any) -> Any:
         """An answer of the actor in `slot`, after checking what it replayed."""
         try:
             while slot.unchecked:
                 replayed, call = slot.unchecked[0]
-                data = ray.get(replayed)
+                data = self._get(slot, replayed)
                 slot.bytes += len(data)
                 self._recovery.check(slot.name, call, pickle.loads(data))
                 slot.unchecked.pop(0)
-            data = ray.get(ref)
+            data = self._get(slot, ref)
         except (RayActorError, RayTaskError) as e:
             raise self._error(slot, e) from None
         slot.bytes += len(data)
@@ -298,19 +321,32 @@ class RayBackend(Replacing):
         results: list[Any] = [None] * len(tasks)
         pending = deque(enumerate(tasks))
         inflight: dict[Any, tuple[int, int]] = {}  # ref -> (slot, task index)
+        sent: dict[Any, float] = {}  # ref -> when it was submitted
 
         def deal(index: int) -> None:
             if pending:
                 i, task = pending.popleft()
-                inflight[self._submit(self._slots[index], "run", _dumps(task))] = (index, i)
+                ref = self._submit(self._slots[index], "run", _dumps(task))
+                inflight[ref], sent[ref] = (index, i), time.monotonic()
 
         for index in range(self.workers):
             deal(index)
         while inflight:
-            [ref], _ = ray.wait(list(inflight), num_returns=1)
+            deadline = self._deadline.seconds()
+            due = min(sent[r] for r in inflight) + deadline
+            ready, _ = ray.wait(
+                list(inflight), num_returns=1, timeout=max(0.0, due - time.monotonic())
+            )
+            if not ready:  # an actor silent past its deadline: killed, read as dead next
+                for r, (index, _) in inflight.items():
+                    if time.monotonic() - sent[r] > deadline:
+                        self._silenced(self._slots[index], time.monotonic() - sent[r])
+                continue
+            [ref] = ready
             index, i = inflight.pop(ref)
             try:
                 results[i] = self._result(self._slots[index], ref)
+                self._deadline.timed(time.monotonic() - sent.pop(ref))
             except WorkerDied as e:
                 pending.appendleft((i, tasks[i]))  # dealt again, first
                 self._replace(index, e, 1)
