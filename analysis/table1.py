@@ -213,6 +213,7 @@ def compare(
                 "ours_over_es_paper": t / float(r.es_timesteps),
                 "ours_upper_bound": bound,
                 "ours_logged_until": c.last_timestep,
+                "ours_best": float(max(c.scores)),
                 "ours": _ours_text(hit, bound, c.last_timestep),
             }
         )
@@ -246,7 +247,21 @@ def to_markdown(df: pd.DataFrame) -> str:
     ]
     bound = "ours_upper_bound" in df and bool(df["ours_upper_bound"].any())
     notes = f"{UPPER_BOUND_NOTE}\n\n" if bound else ""
-    return head + "\n".join(lines) + f"\n\n{notes}{VERSION_NOTE}\n"
+    return head + "\n".join(lines) + f"\n\n{notes}{_not_reached_notes(df)}{VERSION_NOTE}\n"
+
+
+def _not_reached_notes(df: pd.DataFrame) -> str:
+    """Why each level is not reached: where the curve's timesteps end and how close it came."""
+    if "ours_best" not in df:
+        return ""
+    missed = df[df["ours_timesteps"].isna()]
+    lines = [
+        f"- {r.environment} {r.pct_trpo_progress}%: the curve ends at {r.ours_logged_until:.3g} "
+        f"timesteps (where its shortest seed ends) with its best at {r.ours_best:.4g}, below the "
+        f"level's {r.trpo_score:.2f}."
+        for r in missed.itertuples()
+    ]
+    return "Not reached, and why:\n\n" + "\n".join(lines) + "\n\n" if lines else ""
 
 
 # --- the plot ----------------------------------------------------------------------------------

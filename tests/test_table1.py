@@ -48,6 +48,10 @@ def test_curve_that_never_crosses():
     assert df["ours_timesteps"].isna().all() and df["ours_over_trpo"].isna().all()
     assert (df["ours"] == "not reached in 3e+05 timesteps").all()
     assert "not reached in 3e+05 timesteps" in table1.to_markdown(df)
+    # and why: where the curve ends and its best, below the level
+    text = table1.to_markdown(df)
+    assert "- Swimmer 100%: the curve ends at 3e+05 timesteps" in text
+    assert "with its best at 40, below the level's 128.25." in text
 
 
 def test_crossing_between_two_logged_points():
