@@ -83,7 +83,7 @@ def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRat
     than a trained policy's 1000-step episodes would give. ``rollout_cpu`` divides by the
     process's CPU time instead of wall time, which other processes on the machine affect less.
     """
-    from es_atari.mujoco.env import make_env, make_policy, run_episode
+    from es_atari.mujoco.env import run_episode, task_env, task_policy
     from es_atari.mujoco.obstat import ObStat
 
     clock = time.perf_counter
@@ -91,8 +91,8 @@ def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRat
     bare = bare_step_rate(name, seconds, seed)
     rng = np.random.default_rng(seed)
 
-    with make_env(t.name) as menv:
-        pol = make_policy(menv, t.name)
+    with task_env(t.name) as menv:
+        pol = task_policy(menv, t.name)
         theta = pol.init(seed)
         norm = ObStat.initial(menv.ob_dim).normalization()
         act = pol.forward(pol.unflatten(theta), norm)

@@ -225,18 +225,18 @@ def test_observations_are_clipped_at_five_standard_deviations():
 @pytest.fixture(scope="module")
 def hopper():
     pytest.importorskip("mujoco")
-    from es_atari.mujoco.env import make_env
+    from es_atari.mujoco.env import task_env
 
-    env = make_env("Hopper")
+    env = task_env("Hopper")
     yield env
     env.close()
 
 
 def test_hopper_env_and_policy_sizes(hopper):
-    from es_atari.mujoco.env import make_policy
+    from es_atari.mujoco.env import task_policy
 
     assert (hopper.ob_dim, hopper.ac_dim, hopper.max_episode_steps) == (11, 3, 1000)
-    policy = make_policy(hopper)
+    policy = task_policy(hopper)
     assert policy.spec.ac_bins == 10 and policy.num_params == 6878
     bins = policy.bins
     assert bins is not None
@@ -245,9 +245,9 @@ def test_hopper_env_and_policy_sizes(hopper):
 
 
 def test_short_rollout_is_deterministic_given_seeds(hopper):
-    from es_atari.mujoco.env import make_policy, run_episode
+    from es_atari.mujoco.env import run_episode, task_policy
 
-    policy = make_policy(hopper)
+    policy = task_policy(hopper)
     theta = policy.init(0)
     norm = ObStat.initial(hopper.ob_dim)
 
@@ -264,9 +264,9 @@ def test_short_rollout_is_deterministic_given_seeds(hopper):
 
 
 def test_timesteps_are_counted_exactly_and_the_cap_holds(hopper):
-    from es_atari.mujoco.env import make_policy, run_episode
+    from es_atari.mujoco.env import run_episode, task_policy
 
-    policy = make_policy(hopper)
+    policy = task_policy(hopper)
     theta = policy.init(1)
     before = hopper.total_steps
     rng = np.random.default_rng(0)
@@ -288,13 +288,13 @@ def test_timesteps_are_counted_exactly_and_the_cap_holds(hopper):
 def test_every_task_builds(tmp_path, monkeypatch):
     pytest.importorskip("mujoco")
     monkeypatch.chdir(tmp_path)  # HalfCheetah's settotalmass warning goes to ./MUJOCO_LOG.TXT
-    from es_atari.mujoco.env import make_env, make_policy
+    from es_atari.mujoco.env import task_env, task_policy
     from es_atari.mujoco.tasks import TASKS
 
     sizes = {}
     for name in TASKS:
-        with make_env(name) as env:
-            sizes[name] = (env.ob_dim, env.ac_dim, make_policy(env).num_params)
+        with task_env(name) as env:
+            sizes[name] = (env.ob_dim, env.ac_dim, task_policy(env).num_params)
     assert sizes == {
         "HalfCheetah": (17, 6, 5702),
         "Hopper": (11, 3, 6878),

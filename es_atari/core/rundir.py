@@ -25,6 +25,7 @@ import shutil
 import signal
 import socket
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -290,6 +291,22 @@ def preempt_signals() -> tuple[signal.Signals, ...]:
 
 def _name(signum: int) -> str:
     return signal.Signals(signum).name
+
+
+@contextlib.contextmanager
+def signal_handlers_kept() -> Iterator[None]:
+    """SIGINT's and SIGTERM's handlers as they were before the block, whatever it installs:
+    the training loop's stop at the end of a generation (`stop_signals`), which a library may
+    replace (ray.init: SIGTERM exits at once, with a traceback)."""
+    names = (signal.SIGINT, signal.SIGTERM)
+    before = {sig: signal.getsignal(sig) for sig in names}
+    try:
+        yield
+    finally:
+        if threading.current_thread() is threading.main_thread():
+            for sig, handler in before.items():
+                if handler is not None:
+                    signal.signal(sig, handler)
 
 
 class stop_signals:

@@ -135,13 +135,15 @@ class MujocoEnv:
         self.close()
 
 
-def make_env(name: str, **kwargs: Any) -> MujocoEnv:
-    """The wrapper for a Table 1 task by paper name or gymnasium id."""
+def task_env(name: str, **kwargs: Any) -> MujocoEnv:
+    """The wrapper for a task by paper name or gymnasium id (a run's env, from its config, is
+    es_atari/mujoco/replica.py `make_env`)."""
     return MujocoEnv(task(name).env_id, **kwargs)
 
 
-def make_policy(env: MujocoEnv, name: str | None = None, hidden: tuple[int, ...] = (64, 64)) -> MLP:
-    """The paper's MLP for ``env`` with the task's action mode (by ``name`` or ``env.env_id``)."""
+def task_policy(env: MujocoEnv, name: str | None = None, hidden: tuple[int, ...] = (64, 64)) -> MLP:
+    """The paper's MLP for ``env`` with the task's action mode (by ``name`` or ``env.env_id``);
+    a run's, from its config, is es_atari/mujoco/replica.py `make_policy`."""
     t = task(name if name is not None else env.env_id)
     return MLP.for_env(env.ob_dim, env.ac_low, env.ac_high, t.ac_bins, hidden)
 

@@ -30,10 +30,9 @@ import os
 import pickle
 import re
 import signal
-import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,22 +51,6 @@ START_TIMEOUT_S = 600.0  # an actor that has not started by then (no free CPU?) 
 
 def _dumps(obj: object) -> bytes:
     return pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-
-
-@contextlib.contextmanager
-def _signal_handlers_kept() -> Iterator[None]:
-    """The driver's SIGINT and SIGTERM handlers as they were before the block: the training
-    loop's stop at the end of a generation (es_atari/core/rundir.py `stop_signals`), which
-    ray.init replaces with its own (SIGTERM: exit at once, with a traceback)."""
-    names = (signal.SIGINT, signal.SIGTERM)
-    before = {sig: signal.getsignal(sig) for sig in names}
-    try:
-        yield
-    finally:
-        if threading.current_thread() is threading.main_thread():
-            for sig, handler in before.items():
-                if handler is not None:
-                    signal.signal(sig, handler)
 
 
 class _Shell:
@@ -160,7 +143,9 @@ class RayBackend(Replacing):
         # Actors' own output (the emulator's banner, per actor) stays in Ray's session logs;
         # their errors reach the driver as exceptions, in one line.
         kwargs: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
-        with _signal_handlers_kept():  # ray.init takes SIGINT and SIGTERM for itself
+        from es_atari.core.rundir import signal_handlers_kept
+
+        with signal_handlers_kept():  # ray.init takes SIGINT and SIGTERM for itself
             if address is None:  # "local": a new instance, never a cluster found on the machine
                 ray.init(address="local", include_dashboard=False, **kwargs)
             else:
