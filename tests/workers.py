@@ -8,7 +8,6 @@ import os
 import signal
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 
 class Counter:
@@ -36,9 +35,13 @@ class Counter:
 
 
 def _die_once(marker: str) -> None:
-    if not Path(marker).exists():
-        Path(marker).touch()
-        os.kill(os.getpid(), signal.SIGKILL)
+    """Die if this process is the first to create `marker`: atomically, so that of two workers
+    given the same broadcast at once exactly one dies (checking, then touching, let both)."""
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return
+    os.kill(os.getpid(), signal.SIGKILL)
 
 
 def restart(method: str, args: tuple) -> Callable[[], functools.partial] | None:

@@ -1,0 +1,7 @@
+- env=mujoco
+- policy=mlp
+- es=mujoco
+- budget=humanoid
+- game=Humanoid
+- seed=0
+- backend.workers=2
