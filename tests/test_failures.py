@@ -167,41 +167,38 @@ def _kill_a_worker_after(
     return killed
 
 
-def test_a_pool_worker_killed_mid_run_changes_no_parameter(tmp_path, reference):
-    """The 6-generation smoke run on 2 workers, one of them SIGKILLed during generation 2:
-    the theta_sha256 column of the uninterrupted run, the failure logged and counted."""
+def _signalled_run(tmp_path: Path, signum: int, *extra: str) -> tuple[Path, str, int]:
+    """The 6-generation smoke run on 2 workers, one of them sent `signum` during generation 2;
+    its directory, output and the pid signalled. It ends as the uninterrupted run, with the
+    failure counted once."""
     d = tmp_path / "run"
-    cmd = [*command(d, "budget.generations=6", "backend.workers=2")]
+    cmd = [*command(d, "budget.generations=6", "backend.workers=2", *extra)]
     proc = subprocess.Popen(
         cmd, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
     )
-    killed = _kill_a_worker_after(proc, d, 2)
+    signalled = _kill_a_worker_after(proc, d, 2, signum)
     out, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, out[-2000:]
-    assert killed, "no worker was killed"
-    assert shas(d) == shas(reference)
+    assert signalled, "no worker was signalled"
     df = pd.read_csv(d / runlog.PROGRESS_FILE)
     assert df["worker_failures"].sum() == 1, df["worker_failures"].tolist()
-    (line,) = [x for x in out.splitlines() if f"(pid {killed[0]}) died" in x]
+    return d, out, signalled[0]
+
+
+def test_a_pool_worker_killed_mid_run_changes_no_parameter(tmp_path, reference):
+    """SIGKILL: the theta_sha256 column of the uninterrupted run, the failure logged."""
+    d, out, pid = _signalled_run(tmp_path, signal.SIGKILL)
+    assert shas(d) == shas(reference)
+    (line,) = [x for x in out.splitlines() if f"(pid {pid}) died" in x]
     assert "dealt again" in line and "started in its place" in line
 
 
 def test_a_pool_worker_stopped_mid_run_costs_one_failure_and_the_deadline(tmp_path, reference):
     """SIGSTOP, not SIGKILL: the worker is alive and never answers. Past backend.deadline_s it
     is killed and replaced, its task dealt again: the uninterrupted run's parameters."""
-    d = tmp_path / "run"
-    cmd = [*command(d, "budget.generations=6", "backend.workers=2", "backend.deadline_s=20")]
-    proc = subprocess.Popen(
-        cmd, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
-    )
-    stopped = _kill_a_worker_after(proc, d, 2, signal.SIGSTOP)
-    out, _ = proc.communicate(timeout=300)
-    assert proc.returncode == 0, out[-2000:]
-    assert stopped, "no worker was stopped"
+    d, out, pid = _signalled_run(tmp_path, signal.SIGSTOP, "backend.deadline_s=20")
     assert shas(d) == shas(reference)
-    df = pd.read_csv(d / runlog.PROGRESS_FILE)
-    assert df["worker_failures"].sum() == 1, df["worker_failures"].tolist()
-    (line,) = [x for x in out.splitlines() if f"(pid {stopped[0]}) was silent for" in x]
+    (line,) = [x for x in out.splitlines() if f"(pid {pid}) was silent for" in x]
     assert "killed as hung" in line and "dealt again" in line
 
 

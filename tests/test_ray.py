@@ -127,13 +127,18 @@ def test_an_actor_killed_mid_generation_costs_nothing(tmp_path, serial):
     out = in_cluster("kill", str(d))
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["map"] and report["broadcast"] == [8, 8] and report["failures"] >= 2
-    killed = report["killed"]
+    line = _one_failure(d, serial, out, f"(pid {report['killed']} on 127.0.0.1) died")
+    assert "task(s) dealt again" in line and "started in its place, replaying" in line
+
+
+def _one_failure(d: Path, serial: Path, out: subprocess.CompletedProcess, says: str) -> str:
+    """The run's parameters are serial's, one failure is counted, and the log line that says
+    `says` about it."""
     assert shas(d) == shas(serial)
     df = pd.read_csv(d / "progress.csv")
     assert df["worker_failures"].sum() == 1, df["worker_failures"].tolist()
-    log = out.stdout + out.stderr
-    (line,) = [x for x in log.splitlines() if f"(pid {killed} on 127.0.0.1) died" in x]
-    assert "task(s) dealt again" in line and "started in its place, replaying" in line
+    (line,) = [x for x in (out.stdout + out.stderr).splitlines() if says in x]
+    return line
 
 
 @needs_cluster
@@ -142,11 +147,7 @@ def test_an_actor_stopped_mid_generation_costs_one_failure_and_the_deadline(tmp_
     d = tmp_path / "run"
     out = in_cluster("stop", str(d), timeout=420)
     stopped = json.loads((tmp_path / "report.json").read_text())["killed"]
-    assert shas(d) == shas(serial)
-    df = pd.read_csv(d / "progress.csv")
-    assert df["worker_failures"].sum() == 1, df["worker_failures"].tolist()
-    log = out.stdout + out.stderr
-    (line,) = [x for x in log.splitlines() if f"(pid {stopped} on 127.0.0.1) was silent" in x]
+    line = _one_failure(d, serial, out, f"(pid {stopped} on 127.0.0.1) was silent")
     assert "killed as hung" in line and "task(s) dealt again" in line
 
 

@@ -94,16 +94,9 @@ def make_backend(
     if name == "ray":
         from es_atari.core.backends.ray import RayBackend
 
-        return RayBackend(
-            factory,
-            workers,
-            address=address,
-            cpus_per_worker=cpus_per_worker,
-            node_setup=node_setup,
-            max_failures=max_failures,
-            restart=restart,
-            deadline=deadline,
-        )
+        placed = {"address": address, "cpus_per_worker": cpus_per_worker, "node_setup": node_setup}
+        recovered = {"max_failures": max_failures, "restart": restart, "deadline": deadline}
+        return RayBackend(factory, workers, **placed, **recovered)
     raise ValueError(f"backend={name!r}; valid: {', '.join(BACKENDS)}")
 
 
