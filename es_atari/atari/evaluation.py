@@ -11,14 +11,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from es_atari.atari.env import noop_counts
 from es_atari.atari.games import resolve_game
 from es_atari.atari.replica import freeze, make_eval_env, run_policy
 from es_atari.atari.rollout import run_episode
 from es_atari.core import runlog
 from es_atari.core.config import Config
+from es_atari.core.evaluation import score_summary
 from es_atari.core.kinds import EvaluationPlan
 from es_atari.core.snapshot import CHECKPOINT_VIDEO, Theta, load_theta
 from es_atari.core.strategy import sha256_of
@@ -26,16 +25,6 @@ from es_atari.core.streams import Stream, generator
 from es_atari.core.video import ScoredScreens, write_videos
 
 VIDEO_FPS = 15  # one image per agent step of 4 emulator frames at 60 Hz: real time
-
-
-def summary(scores: np.ndarray) -> dict[str, Any]:
-    return {
-        "mean": float(scores.mean()),
-        "std": float(scores.std(ddof=1)) if len(scores) > 1 else 0.0,
-        "min": float(scores.min()),
-        "max": float(scores.max()),
-        "scores": scores.tolist(),
-    }
 
 
 def evaluation_plan(config: Config, run_dir: Path, theta: Theta, out_dir: Path) -> EvaluationPlan:
@@ -55,11 +44,10 @@ def evaluation_plan(config: Config, run_dir: Path, theta: Theta, out_dir: Path) 
     )
 
     def report(results: list[dict[str, Any]], sha: str) -> dict[str, Any]:
-        scores = np.array([r["score"] for r in results], dtype=np.float64)
         return {
             "game": game.name,
             "ale_id": game.ale_id,
-            **summary(scores),
+            **score_summary(results),
             "noops": [r["noops"] for r in results],
             "episode_frames": [r["frames"] for r in results],
             "episode_steps": [r["steps"] for r in results],

@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from es_atari.core import kinds, runlog
 from es_atari.core.progress import evaluation_line
 from es_atari.core.snapshot import (
@@ -88,6 +90,18 @@ def evaluate_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> 
     plan = kinds.of(config).evaluation(config, run_dir, theta, out_dir)
     results, sha, seconds = _play(config, plan.factory, plan.tasks, plan.unit)
     return _finish(plan.report(results, sha), run_dir, theta, sha, seconds, result)
+
+
+def score_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The fields of every kind's report on its episodes' scores (std: the sample std)."""
+    scores = np.array([r["score"] for r in results], dtype=np.float64)
+    return {
+        "mean": float(scores.mean()),
+        "std": float(scores.std(ddof=1)) if len(scores) > 1 else 0.0,
+        "min": float(scores.min()),
+        "max": float(scores.max()),
+        "scores": scores.tolist(),
+    }
 
 
 def _play(

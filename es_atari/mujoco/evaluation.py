@@ -15,6 +15,7 @@ import numpy as np
 
 from es_atari.core import runlog, strategy
 from es_atari.core.config import Config
+from es_atari.core.evaluation import score_summary
 from es_atari.core.kinds import EvaluationPlan
 from es_atari.core.snapshot import CHECKPOINT_VIDEO, EvaluationError, Theta, load_theta
 from es_atari.core.streams import Stream, generator
@@ -164,17 +165,12 @@ def evaluation_tasks(config: Config) -> list[MujocoEvaluationTask]:
 def evaluation_report(config: Config, results: list[dict[str, Any]], sha: str) -> dict[str, Any]:
     """eval.json's fields for a MuJoCo run (es_atari/evaluate.py adds the common ones)."""
     t = task(config.game)
-    scores = np.array([r["score"] for r in results], dtype=np.float64)
     with make_env(config) as env:
         max_steps = env.max_episode_steps
     return {
         "game": t.name,
         "env_id": t.env_id,
-        "mean": float(scores.mean()),
-        "std": float(scores.std(ddof=1)) if len(scores) > 1 else 0.0,
-        "min": float(scores.min()),
-        "max": float(scores.max()),
-        "scores": scores.tolist(),
+        **score_summary(results),
         "env_seeds": [r["env_seed"] for r in results],
         "episode_steps": [r["steps"] for r in results],
         "truncated": [r["truncated"] for r in results],
