@@ -10,6 +10,11 @@ worker's `run(task)` plays one task. Then:
                                   episodes takes more of them
     broadcast(method, *args)   -> every worker's answer to worker.method(*args), in worker order
                                   (Algorithm 2's tell: each replica applies the update itself)
+    split(method, *args)       -> every worker's answer to worker.method(*args, part, parts,
+                                  machine), in worker order: the `parts` workers of one machine
+                                  are numbered `part` 0..parts-1 and share the name `machine`,
+                                  so that they can divide work the machine needs once (the
+                                  update's gradient: es_atari/core/shared_gradient.py)
     call(method, *args)        -> worker 0's answer (it writes a checkpoint, or the final theta)
     traffic_bytes()            -> bytes each worker sent and received since the last call
     failures()                 -> workers lost (and replaced) since the last call
@@ -19,6 +24,8 @@ worker's `run(task)` plays one task. Then:
 bit); `pool` runs one worker per process on this machine; `ray` runs one worker per Ray actor,
 on the nodes of a Ray cluster.
 
+A `split` is not replayed to a replacement (what it computes is shared by the workers of a
+machine, not kept by one): a worker that dies during one has its part done by its replacement.
 A worker that dies (pool, ray) is replaced and its unfinished tasks are dealt again, up to
 `max_failures` deaths between two `failures()` calls (es_atari/core/backends/recovery.py): a
 replacement is built by the current restart factory (`restart` may set a new one after a
@@ -63,6 +70,7 @@ class Backend(Protocol):
 
     def map(self, tasks: Sequence[Any]) -> list[Any]: ...
     def broadcast(self, method: str, *args: Any) -> list[Any]: ...
+    def split(self, method: str, *args: Any) -> list[Any]: ...
     def call(self, method: str, *args: Any) -> Any: ...
     def traffic_bytes(self) -> list[int]: ...
     def failures(self) -> int: ...

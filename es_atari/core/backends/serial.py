@@ -9,6 +9,9 @@ from es_atari.core.backends import remote_method
 from es_atari.core.threads import pin_threads
 
 
+MACHINE = "serial"  # the name a split gives this process's machine
+
+
 class SerialBackend:
     workers = 1
 
@@ -21,6 +24,9 @@ class SerialBackend:
 
     def broadcast(self, method: str, *args: Any) -> list[Any]:
         return [self.call(method, *args)]
+
+    def split(self, method: str, *args: Any) -> list[Any]:
+        return [self.call(method, *args, 0, 1, MACHINE)]  # one part: this process does it all
 
     def call(self, method: str, *args: Any) -> Any:
         return remote_method(self.worker, method)(*args)
