@@ -1,0 +1,4 @@
+- seed=2
+- game=HalfCheetah
+- +sweep=mujoco_table1
+- backend.workers=1
