@@ -15,6 +15,8 @@ per core), printed as a table and written as JSON:
   update cost    one ES update at the `paper` budget's population (5,000 episodes, the full
                  network, its 250M noise table), against the wall time of a generation at that
                  population estimated from the measured frames per episode and training throughput;
+                 and on N workers: each computing all of it, against the gradient computed once
+                 between them (es_atari/bench_update.py);
   memory         peak total RSS and PSS of the training process tree, and the noise table's
                  mapping in each worker: resident in each, but counted once in PSS (one copy).
 
@@ -32,13 +34,14 @@ import platform
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from es_atari.bench_update import measure_machine_update, measure_update
 from es_atari.core import runlog
 from es_atari.core.config import Config, compose, hydra_value, to_config
 from es_atari.core.procmem import TreeSampler
@@ -178,27 +181,6 @@ def measure_training(
     }
 
 
-def measure_update(config: Config, n_params: int, population: int, reps: int) -> dict[str, Any]:
-    """One ES update (strategy.tell) at `population`, on the config's noise table."""
-    from es_atari.core import strategy
-    from es_atari.core.config import es_params
-    from es_atari.core.noise import NoiseTable
-
-    noise = config.es.noise
-    table = NoiseTable.open(noise.cache_dir, noise.size, noise.seed)
-    params = replace(es_params(config), population=population)
-    rng = np.random.default_rng(0)
-    state = strategy.init_state(rng.standard_normal(n_params).astype(np.float32) * 0.05)
-    returns = rng.normal(-20, 1, size=(population // 2, 2)).round()
-    times = []
-    for _ in range(reps):
-        indices = strategy.ask(params, state.generation, table.size, n_params)
-        start = time.perf_counter()
-        state, _ = strategy.tell(state, params, table, indices, returns)
-        times.append(time.perf_counter() - start)
-    return {"update_s": float(np.median(times)), "update_s_all": times}
-
-
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """--workers and --generations, shared by both benchmarks."""
     parser.add_argument("--workers", type=int, default=None, help="default: one per core")
@@ -277,6 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     paper_noise = paper.es.noise
     ensure_table(paper_noise.cache_dir, paper_noise.size, paper_noise.seed)
     update = measure_update(paper, policy["n_params"], paper_population, reps=3)
+    say(f"the same update on {workers} workers: each all of it (before), split (after) ...")
+    machine = measure_machine_update(paper, policy["n_params"], paper_population, workers, reps=3)
 
     t1, tn = training[1], training[workers]
     c1, cn = ceiling["frames_per_s_1"], ceiling[f"frames_per_s_{workers}"]
@@ -313,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
             **update,
             "paper_generation_s_estimate": paper_generation_s,
             "fraction_of_generation": update["update_s"] / paper_generation_s,
+            "machine": machine,
         },
         "accounting_of_worker_time": accounting,
         "steps_per_episode": steps_per_episode,
@@ -347,6 +332,10 @@ def main(argv: list[str] | None = None) -> int:
         (
             f"  / generation at {paper_population:,} episodes",
             f"{result['update']['fraction_of_generation']:.4f}",
+        ),
+        (
+            f"  on {workers} workers, each all of it / split (s)",
+            f"{machine['before_s']:.2f} / {machine['after_s']:.2f}",
         ),
         (
             "peak RSS / PSS of the run (MB)",

@@ -23,6 +23,12 @@ class Counter:
         self.total += x
         return self.total
 
+    def part(self, die_once: str, part: int, parts: int, machine: str) -> tuple[int, int, str]:
+        """A split's answer: which part of how many, on which machine; its state unchanged."""
+        if die_once:
+            _die_once(die_once)
+        return part, parts, machine
+
     def checkpoint(self, total: int) -> None:
         """Nothing to write; `restart` below makes replacements start at `total`."""
 

@@ -97,7 +97,7 @@ class Replica(ReplicaCore):
         self.policy = run_policy(cfg, self.env.n_actions, spec.run_dir)
         self.run_state = self.policy.reference_batch  # the VBN batch: a resume must find it
         init = None if spec.resume_from else self.policy.init_theta(cfg.seed)
-        self.start_es(cfg, init, spec.resume_from, self.policy.num_params)
+        self.start_es(cfg, init, spec.resume_from, self.policy.num_params, spec.run_dir)
 
     def run(self, task: AtariTask) -> AtariResult:
         start = time.perf_counter()

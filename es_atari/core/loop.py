@@ -4,7 +4,8 @@ Each generation, in `run_generations`:
 
     ask       this generation's noise indices, a function of seed and generation (strategy.ask)
     evaluate  tasks out (member, noise index, no-ops), one scalar result back per task
-    tell      the returns broadcast; every replica applies the same update to its own theta
+    tell      the returns broadcast; each machine's workers compute the gradient once between
+              them, and every replica applies the same update to its own theta
     log       one progress.csv row; a checkpoint when due
 
 The driver holds no theta: the replicas own it, and after start-up only tasks and scalars cross
@@ -156,6 +157,9 @@ def run_generations(
         indices = strategy.ask(params, generation, noise_size, n_params)  # ask
         done = play(config, backend, generation, indices, cap, driver)  # evaluate
         used = indices[: done.pairs]  # every pair, unless a MuJoCo batch filled before its last
+        # tell: each machine's workers compute the gradient once between them, then every
+        # replica takes the step itself (es_atari/core/shared_gradient.py)
+        backend.split("share_gradient", generation, used, done.returns_by_pair)
         infos = backend.broadcast("tell", generation, used, done.returns_by_pair, *done.shared)
         info = _agreed(generation, infos)  # tell: every replica applied the same update
 

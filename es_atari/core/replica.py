@@ -1,7 +1,8 @@
 """What every replica of the paper's Algorithm 2 holds, whatever it plays (Salimans et al. 2017,
 §2.1): its own theta and Adam state, the shared noise table, and the `tell` that applies the
-broadcast returns. es_atari/atari/replica.py (Atari) and es_atari/mujoco/replica.py (MuJoCo) add an
-environment, a policy and the episode a task plays.
+broadcast returns, with the gradient its machine's workers computed between them beforehand
+(`share_gradient`, es_atari/core/shared_gradient.py). es_atari/atari/replica.py (Atari) and
+es_atari/mujoco/replica.py (MuJoCo) add an environment, a policy and the episode a task plays.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from es_atari.core import checkpoint, runlog, strategy
 from es_atari.core.config import Config, es_params
 from es_atari.core.noise import NoiseTable
+from es_atari.core.shared_gradient import SharedGradient, segment_path, tag_of
 
 EVAL_MEMBER = -1  # a task whose member is EVAL_MEMBER plays the unperturbed theta
 
@@ -45,13 +47,21 @@ class ReplicaCore:
     run_state: np.ndarray  # fixed for the run, checked on resume (Atari: the VBN batch)
 
     def start_es(
-        self, config: Config, init_theta: np.ndarray | None, resume_from: str | None, size: int
+        self,
+        config: Config,
+        init_theta: np.ndarray | None,
+        resume_from: str | None,
+        size: int,
+        run_dir: str,
     ) -> None:
         """From the seed's theta (`init_theta`), or from a checkpoint that must be this run's:
-        a theta of `size` parameters and the same reference batch."""
+        a theta of `size` parameters and the same reference batch. `run_dir` names the
+        gradient file this run's workers of one machine share."""
         noise = config.es.noise
         self.noise = NoiseTable.open(noise.cache_dir, noise.size, noise.seed)
         self.params = es_params(config)
+        self.run_dir = run_dir
+        self.shared: SharedGradient | None = None  # set by the first share_gradient
         if resume_from is None:
             assert init_theta is not None
             self.state = strategy.init_state(init_theta)
@@ -76,10 +86,44 @@ class ReplicaCore:
             self.state.theta, self.noise, task.noise_index, task.sign, self.params.sigma
         )
 
+    def share_gradient(
+        self,
+        generation: int,
+        indices: np.ndarray,
+        returns: np.ndarray,
+        part: int,
+        parts: int,
+        machine: str,
+    ) -> None:
+        """Compute this worker's part of the generation's gradient into its machine's file
+        (the backend's split: es_atari/core/shared_gradient.py); its theta is left as it is."""
+        dim = self.state.theta.size
+        path = segment_path(self.run_dir, machine, dim)
+        if self.shared is None or self.shared.path != path:
+            if self.shared is not None:
+                self.shared.close()
+            try:
+                self.shared = SharedGradient(path, dim)
+            except OSError:  # no room for it: this worker's tell computes the gradient itself
+                self.shared = None
+                return
+
+        def compute(lo: int, hi: int) -> np.ndarray:
+            return strategy.estimate_gradient(
+                returns, indices, self.noise, dim, self.params, lo, hi
+            )
+
+        self.shared.write(tag_of(generation, indices, returns), part, parts, compute)
+
     def tell(self, generation: int, indices: np.ndarray, returns: np.ndarray) -> strategy.TellInfo:
+        """Apply the update, with the machine's shared gradient where it holds this
+        generation's (else computed here: the same values, bit for bit)."""
         if generation != self.state.generation:
             raise RuntimeError(f"tell for generation {generation} at {self.state.generation}")
-        self.state, info = strategy.tell(self.state, self.params, self.noise, indices, returns)
+        shared = self.shared and self.shared.read(tag_of(generation, indices, returns))
+        self.state, info = strategy.tell(
+            self.state, self.params, self.noise, indices, returns, gradient=shared
+        )
         return info
 
     def save_checkpoint(self, path: str) -> str:
@@ -91,3 +135,5 @@ class ReplicaCore:
 
     def close(self) -> None:
         self.env.close()
+        if self.shared is not None:  # the others may have it mapped still: theirs stays valid
+            self.shared.close(unlink=True)

@@ -131,20 +131,29 @@ def centered_ranks(x: np.ndarray, ties: str = "average") -> np.ndarray:
 
 
 def weighted_noise_sum(
-    weights: np.ndarray, indices: np.ndarray, noise: NoiseSource, dim: int, block: int
+    weights: np.ndarray,
+    indices: np.ndarray,
+    noise: NoiseSource,
+    dim: int,
+    block: int,
+    lo: int = 0,
+    hi: int | None = None,
 ) -> np.ndarray:
-    """sum_i weights[i] * noise[indices[i] : indices[i] + dim], in float32, without copying slices.
+    """Entries lo..hi-1 (default: all dim) of sum_i weights[i] * noise[indices[i] : indices[i] +
+    dim], in float32, without copying slices.
 
     The sum runs block by block over the dimension so the accumulator stays in cache, and over
     members in index order inside a block, so every element sees the same operations in the same
-    order whatever the block size: the result is bit-identical across replicas and CPUs.
+    order whatever the block size or the range: the result is bit-identical across replicas and
+    CPUs, and a range of it is that range of the whole (es_atari/core/shared_gradient.py).
     """
+    hi = dim if hi is None else hi
     weights32 = np.asarray(weights, dtype=np.float32)
-    total = np.zeros(dim, dtype=np.float32)
-    scratch = np.empty(min(block, dim), dtype=np.float32)
-    for start in range(0, dim, block):
-        stop = min(start + block, dim)
-        acc, tmp = total[start:stop], scratch[: stop - start]
+    total = np.zeros(hi - lo, dtype=np.float32)
+    scratch = np.empty(min(block, hi - lo), dtype=np.float32)
+    for start in range(lo, hi, block):
+        stop = min(start + block, hi)
+        acc, tmp = total[start - lo : stop - lo], scratch[: stop - start]
         for w, index in zip(weights32, indices, strict=True):
             np.multiply(noise.get(int(index) + start, stop - start), w, out=tmp)
             np.add(acc, tmp, out=acc)
@@ -152,15 +161,22 @@ def weighted_noise_sum(
 
 
 def estimate_gradient(
-    returns: np.ndarray, indices: np.ndarray, noise: NoiseSource, dim: int, params: ESParams
+    returns: np.ndarray,
+    indices: np.ndarray,
+    noise: NoiseSource,
+    dim: int,
+    params: ESParams,
+    lo: int = 0,
+    hi: int | None = None,
 ) -> np.ndarray:
-    """g = sum_i (rank+_i - rank-_i) eps_i / (2n): the reference code's ascent direction."""
+    """g = sum_i (rank+_i - rank-_i) eps_i / (2n), the reference code's ascent direction; only
+    its entries lo..hi-1 when a range is given."""
     returns = np.asarray(returns, dtype=np.float64)
     if returns.shape != (indices.size, 2):
         raise ValueError(f"returns must have shape ({indices.size}, 2), got {returns.shape}")
     ranks = centered_ranks(returns, params.rank_ties)
     weights = ranks[:, 0] - ranks[:, 1]
-    g = weighted_noise_sum(weights, indices, noise, dim, params.gradient_block)
+    g = weighted_noise_sum(weights, indices, noise, dim, params.gradient_block, lo, hi)
     g /= np.float32(returns.size)
     return g
 
@@ -181,11 +197,21 @@ def adam_step(adam: AdamState, grad: np.ndarray, params: ESParams) -> tuple[np.n
 
 
 def tell(
-    state: ESState, params: ESParams, noise: NoiseSource, indices: np.ndarray, returns: np.ndarray
+    state: ESState,
+    params: ESParams,
+    noise: NoiseSource,
+    indices: np.ndarray,
+    returns: np.ndarray,
+    gradient: np.ndarray | None = None,
 ) -> tuple[ESState, TellInfo]:
-    """Apply one generation's update from its returns ((n, 2): [+eps, -eps] per pair)."""
+    """Apply one generation's update from its returns ((n, 2): [+eps, -eps] per pair);
+    `gradient`, if given, is estimate_gradient's result for them, computed elsewhere."""
     theta = state.theta
-    g = estimate_gradient(returns, indices, noise, theta.size, params)
+    g = (
+        estimate_gradient(returns, indices, noise, theta.size, params)
+        if gradient is None
+        else gradient
+    )
     step, adam = adam_step(state.adam, -g + np.float32(params.l2) * theta, params)
     new_theta = theta + step
     new_state = replace(state, theta=new_theta, adam=adam, generation=state.generation + 1)

@@ -100,7 +100,7 @@ class MujocoReplica(ReplicaCore):
         self.policy = make_policy(cfg, task(cfg.game), self.env)
         self.norm = spec.norm
         init = None if spec.resume_from else self.policy.init(cfg.seed)
-        self.start_es(cfg, init, spec.resume_from, self.policy.num_params)
+        self.start_es(cfg, init, spec.resume_from, self.policy.num_params, spec.run_dir)
 
     def run(self, t: MujocoTask) -> MujocoResult:
         start = time.perf_counter()

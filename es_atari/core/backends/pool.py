@@ -49,6 +49,7 @@ from es_atari.core.backends.recovery import (
 from es_atari.core.threads import pin_threads, single_threaded_children
 
 MESSAGE_KINDS = ("run", "call", "stop")
+MACHINE = "pool"  # the name a split gives the one machine of the pool's workers
 
 
 def preload(factory: Callable[[], Any]) -> list[str]:
@@ -326,13 +327,24 @@ class PoolBackend(Replacing):
         return results
 
     def broadcast(self, method: str, *args: Any) -> list[Any]:
-        msg = ("call", method, *args)
+        answers = self._to_all([("call", method, *args)] * self.workers)
+        self._recovery.broadcasted(method, args, answers[0])
+        return answers
+
+    def split(self, method: str, *args: Any) -> list[Any]:
+        """Every worker is on this machine: worker i does part i of `workers`."""
+        n = self.workers
+        return self._to_all([("call", method, *args, i, n, MACHINE) for i in range(n)])
+
+    def _to_all(self, messages: Sequence[tuple[Any, ...]]) -> list[Any]:
+        """messages[i] to worker i, all sent before any answer is read; the answers in order.
+        A worker that dies meanwhile is replaced and its replacement sent the same message."""
         for slot in range(self.workers):
             self._join(slot)  # a replacement first catches up on the broadcasts before this
         sent = []
         for slot, worker in enumerate(self._workers):
             try:
-                worker.send(msg)
+                worker.send(messages[slot])
                 sent.append(slot)
             except WorkerDied as e:
                 self._replace(slot, e, 0)
@@ -346,8 +358,7 @@ class PoolBackend(Replacing):
                     continue
                 except WorkerDied as e:
                     self._replace(slot, e, 0)
-            answers.append(self._exchange(slot, msg))  # the replacement joins, then answers
-        self._recovery.broadcasted(method, args, answers[0])
+            answers.append(self._exchange(slot, messages[slot]))  # joins, then answers
         return answers
 
     def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:

@@ -8,7 +8,6 @@ from typing import Any
 from es_atari.core.backends import remote_method
 from es_atari.core.threads import pin_threads
 
-
 MACHINE = "serial"  # the name a split gives this process's machine
 
 
