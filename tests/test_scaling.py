@@ -1,0 +1,135 @@
+"""experiments/scaling.py and its model (experiments/scaling_model.py) on tiny inputs: no Ray."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments import scaling
+from experiments.scaling_model import Costs, Layout, Update, lpt_makespan
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_with_zero_overheads_efficiency_is_the_ideal():
+    episodes = np.full(40, 0.5)
+    for design in ("before", "after"):
+        row = scaling.simulate(Layout(8, 2, 4.0), Costs(), Update(), episodes, design)
+        assert row["seconds_per_generation"] == pytest.approx(2.5)
+        assert row["efficiency"] == pytest.approx(row["ideal_efficiency"]) == pytest.approx(1.0)
+        assert row["overhead_frac"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_per_task_overhead_makes_a_design_slower_and_chunks_help():
+    episodes = np.random.default_rng(0).gamma(4.0, 0.01, size=400)
+    costs = Costs(submit_s=2e-4, get_s=3e-4, wait_per_call_s=1e-6, latency_s=1e-4)
+    layout = Layout(32, 2, 16.0)
+    free = scaling.simulate(layout, Costs(), Update(), episodes, "before")
+    before = scaling.simulate(layout, costs, Update(), episodes, "before")
+    after = scaling.simulate(layout, costs, Update(), episodes, "after")
+    assert before["seconds_per_generation"] > free["seconds_per_generation"]
+    assert before["efficiency"] < free["efficiency"] <= free["ideal_efficiency"] + 1e-9
+    assert after["seconds_per_generation"] < before["seconds_per_generation"]
+
+
+def test_the_update_split_across_a_machine_is_shorter_than_every_replica_doing_it():
+    episodes = np.full(36, 0.1)
+    update = Update(full_s=1.0, adam_s=0.01, contention=0.1)
+    layout = Layout(18, 1, 18.0)
+    before = scaling.simulate(layout, Costs(), update, episodes, "before")
+    after = scaling.simulate(layout, Costs(), update, episodes, "after")
+    assert before["update_s"] == pytest.approx(1.0 * (1 + 0.1 * 17))
+    assert after["update_s"] == pytest.approx((1.0 / 18 + 0.01) * (1 + 0.1 * 17))
+    assert after["seconds_per_generation"] < before["seconds_per_generation"]
+
+
+def test_shared_cores_stretch_the_episodes():
+    episodes = np.full(16, 0.1)  # 1.6 s of work on 2 cores, 8 actors
+    row = scaling.simulate(
+        Layout(8, 1, 2.0, driver_shares=True), Costs(), Update(), episodes, "before"
+    )
+    assert row["seconds_per_generation"] == pytest.approx(0.8)
+
+
+def test_the_model_is_deterministic_and_the_ideal_is_lpt():
+    assert lpt_makespan([3, 3, 2, 2, 2], 2) == 7
+    work = scaling.workloads(1)
+    again = scaling.workloads(1)
+    for name in work:
+        assert np.array_equal(work[name]["episodes"][0], again[name]["episodes"][0])
+    assert len(work["humanoid"]["episodes"][0]) == 10_030
+    assert len(work["atari_paper/Pong"]["episodes"][0]) == 5_050
+
+
+def test_report_rows_have_the_schema():
+    cal = {
+        "ray": {
+            "actors": 8,
+            "single": {"driver_s": 5e-4, "driver_main_s": 2e-4, "actor_s": 1e-4, "daemon_s": 0.0},
+            "submit_main_s": 1e-4,
+            "wait": {"per_call_s": 1e-7},
+            "chunk_task_s": 1e-5,
+            "idle_actor_cores": 0.0,
+            "broadcast": {
+                k: {
+                    "by_value_per_actor_s": 5e-4,
+                    "put_s": 1e-3,
+                    "by_ref_per_actor_s": 4e-4,
+                    "bytes": 6e4,
+                }
+                for k in ("atari_paper", "humanoid")
+            },
+        },
+        "update": {
+            k: {"gradient_1_s": 0.5, "adam_1_s": 0.01, "contention": 0.05}
+            for k in ("atari_paper", "humanoid")
+        },
+    }
+    out = scaling.report(cal, 1, [18])
+    assert set(out["workloads"]) == {"atari_paper", "humanoid"}
+    for rows in out["workloads"].values():
+        assert {r["design"] for r in rows} == {"before", "after"}
+        for r in rows:
+            for key in (
+                "cpus",
+                "design",
+                "seconds_per_generation",
+                "efficiency",
+                "ideal_efficiency",
+            ):
+                assert key in r
+            assert 0 < r["efficiency"] <= r["ideal_efficiency"] + 1e-9
+    json.dumps(out)
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (
+            ["--json", "x.json", "--cpus", "18,lots"],
+            "--cpus='18,lots' is invalid; valid: comma-separated",
+        ),
+        (["--json", "x.json", "--bogus"], "unrecognized arguments: --bogus; valid options:"),
+        (
+            ["--json", "x.json", "--from", "/nonexistent.json"],
+            "--from='/nonexistent.json' is not a file",
+        ),
+    ],
+)
+def test_a_bad_argument_is_one_line(args, needle):
+    out = subprocess.run(
+        [sys.executable, "-m", "experiments.scaling", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode != 0
+    assert needle in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert "Traceback" not in out.stderr
