@@ -1,26 +1,10 @@
-"""Algorithm 2 on a Ray cluster: one worker (a Replica, with its own theta and Adam moments) per
-Ray actor (Moritz et al. 2018, "Ray: A Distributed Framework for Emerging AI Applications",
-OSDI; actors are stateful workers whose methods run one at a time, in the order a caller
-submitted them).
-
-Per generation the driver sends each actor task descriptions and one broadcast (the returns),
-and gets back scalar results: the same messages as the process pool, pickled by hand so that
-their bytes are counted the same way (Ray's own framing, a few hundred bytes per call, is not
-counted, as the pool does not count the pipe's). Small arguments and results travel inside
-Ray's task messages, never through the object store.
-
-The noise table is never shipped from the driver: before any actor uses a node, `node_setup`
-(training's: es_atari/core/noise.py verify_table with the driver's checksum) runs once on that node,
-pinned to it, and builds or finds the memory-mapped table in the node's cache and checks it;
-every actor on the node then maps that one file. A node that joins later is set up before its
-first actor's results are used.
-
-An actor that dies (its process killed or out of memory, or its node gone) is replaced as a pool
-worker is (es_atari/core/backends/recovery.py): Ray restarts nothing by itself (max_restarts=0),
-as a restarted actor would come back at the seed's theta. The replacement's replay is submitted
-right behind its construction and its first task behind the replay (an actor runs its calls in
-order), and its replayed answers are checked before any result of it is used.
-"""
+"""Algorithm 2 on a Ray cluster: one worker (a Replica) per Ray actor, whose calls run one at a
+time in the order submitted (Moritz et al. 2018, OSDI); messages pickled by hand, their bytes
+counted as the pool's are. `map` deals ranges of tasks, two calls in flight per actor, down to
+single tasks (guided scheduling); a broadcast or split goes to the object store once. A node
+runs `node_setup` once before its first actor. A dead actor is replaced as a pool worker is
+(recovery.py; max_restarts=0: Ray would restart it at the seed's theta); a lost node is one
+failure: the run goes on with the others, and new actors join, replaying, when CPUs are free."""
 
 from __future__ import annotations
 
@@ -37,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import ray
-from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
+from ray.exceptions import ActorUnavailableError, RayActorError, RayTaskError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from es_atari.core.backends import CapacityError, WorkerDied, WorkerError, remote_method
@@ -47,53 +31,63 @@ from es_atari.core.threads import THREAD_ENV, pin_threads
 log = logging.getLogger("es_atari")
 
 START_TIMEOUT_S = 600.0  # an actor that has not started by then (no free CPU?) is an error
+IN_FLIGHT = 2  # calls of a `map` queued per actor
+CHUNKS = 4  # a range is at most (tasks not dealt yet) / (CHUNKS * actors)
+BACKOFF_S = (0.1, 2.0)  # the first and the longest pause before an unavailable call goes again
 
 
 def _dumps(obj: object) -> bytes:
     return pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-class _Shell:
-    """What runs in an actor's process: one worker built by the factory."""
-
+class _Shell:  # what runs in an actor's process: one worker built by the factory
     def __init__(self, factory: Callable[[], Any]) -> None:
-        # Slurm's warning before a time limit or preemption reaches every process of the job;
-        # the driver checkpoints, an actor must not die of it (as a pool worker does not)
-        signal.signal(signal.SIGUSR2, signal.SIG_IGN)
+        signal.signal(signal.SIGUSR2, signal.SIG_IGN)  # Slurm's warning is for the driver
         pin_threads()
         self.worker = factory()
 
     def where(self) -> tuple[str, str, int]:
-        context = ray.get_runtime_context()
-        return context.get_node_id(), ray.util.get_node_ip_address(), os.getpid()
+        return ray.get_runtime_context().get_node_id(), ray.util.get_node_ip_address(), os.getpid()
 
-    def run(self, task: bytes) -> bytes:
-        return _dumps(self.worker.run(pickle.loads(task)))
+    def run_chunk(self, tasks: bytes) -> bytes:
+        return _dumps([self.worker.run(task) for task in pickle.loads(tasks)])
 
-    def call(self, message: bytes) -> bytes:
+    def call(self, message: bytes, *extra: Any) -> bytes:
         method, *args = pickle.loads(message)
-        return _dumps(remote_method(self.worker, method)(*args))
+        return _dumps(remote_method(self.worker, method)(*args, *extra))
 
 
-def _on_node(setup: Callable[[], Any]) -> Any:
-    return setup()
-
-
-@dataclass
+@dataclass(eq=False)
 class _Slot:
     index: int
     handle: Any
+    where: Any  # its first call's ref, answered once it has started
     name: str = ""
     node: str = ""
+    ip: str = ""
     bytes: int = 0
     unchecked: list[tuple[Any, Replayed]] = field(default_factory=list)  # replayed, not yet read
+    queue: deque[_Call] = field(default_factory=deque)  # its calls in flight, in order
     silent_for: float | None = None  # set when it was killed for its silence
+    unavailable: float | None = None  # since when its calls fail as unavailable
+
+
+@dataclass(eq=False)
+class _Call:
+    slot: _Slot
+    ref: Any
+    args: tuple[Any, ...]  # what was sent, to send again
+    lo: int = 0  # a map's tasks [lo, hi); _to_all's: the slot's place, lo
+    hi: int = 1
+    clock: float | None = None  # when its actor took it up (None: queued behind another)
+
+
+class _Unavailable(Exception):
+    """An idempotent call failed as unavailable: send it again."""
 
 
 class RayBackend(Replacing):
-    """`workers` Ray actors (None: the cluster's CPUs / `cpus_per_worker`), each building its
-    worker from `factory`, on a cluster it joins (`address`) or a local one it starts; every
-    node runs `node_setup` before its first actor (the noise table, checked)."""
+    """`workers` Ray actors (None: the cluster's CPUs / `cpus_per_worker`), on `address`."""
 
     def __init__(
         self,
@@ -107,86 +101,61 @@ class RayBackend(Replacing):
         restart: Restart | None = None,
         deadline: Deadline | None = None,
     ) -> None:
-        self._deadline = deadline or Deadline()
-        self._started_ray = False
+        self._deadline, self._started_ray = deadline or Deadline(), False
         self._slots: list[_Slot] = []
-        self._node_setup = node_setup
+        self._node_setup, self._cpus = node_setup, cpus_per_worker
         self._nodes: dict[str, Any] = {}  # node id -> its node_setup answer
-        self._cpus = cpus_per_worker
         self._recovery = Recovery(factory, max_failures, restart)
         try:
             self._connect(address)
-            self.workers = self._count(workers)
-            self._setup_nodes(
-                [
-                    (node["NodeID"], node["NodeManagerAddress"])
-                    for node in ray.nodes()
-                    if node["Alive"] and node["Resources"].get("CPU", 0) > 0
-                ]
-            )
-            self._slots = [self._launch(i, factory, ()) for i in range(self.workers)]
-            for index, slot in enumerate(self._slots):
+            self.workers = self._asked = self._next_index = self._count(workers)
+            nodes = [n for n in ray.nodes() if n["Alive"] and n["Resources"].get("CPU", 0) > 0]
+            self._setup_nodes([(n["NodeID"], n["NodeManagerAddress"]) for n in nodes])
+            self._slots = [self._launch(i, factory) for i in range(self.workers)]
+            for slot in list(self._slots):
                 try:
                     self._settle(slot)
                 except WorkerDied as e:
-                    self._replace(index, e, 0)
+                    self._lose(slot, e, 0)
         except BaseException:
             self.close()
             raise
-
-    # -- the cluster ------------------------------------------------------------------------
 
     def _connect(self, address: str | None) -> None:
         if ray.is_initialized():  # inside a Ray job already (a sweep job on the cluster)
             return
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reporting from runs
-        # Actors' own output (the emulator's banner, per actor) stays in Ray's session logs;
-        # their errors reach the driver as exceptions, in one line.
-        kwargs: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
         from es_atari.core.rundir import signal_handlers_kept
 
+        # None: a new local Ray, not one found here; actors' output stays in Ray's logs
+        kw = {"address": address, "logging_level": logging.WARNING, "log_to_driver": False}
+        kw.update({"address": "local", "include_dashboard": False} if address is None else {})
         with signal_handlers_kept():  # ray.init takes SIGINT and SIGTERM for itself
-            if address is None:  # "local": a new instance, never a cluster found on the machine
-                ray.init(address="local", include_dashboard=False, **kwargs)
-            else:
-                ray.init(address=address, **kwargs)
+            ray.init(**kw)
         self._started_ray = True
 
     def _count(self, workers: int | None) -> int:
         cpus = ray.cluster_resources().get("CPU", 0.0)
-        count = int(cpus // self._cpus) if workers is None else workers
-        if count < 1 or count * self._cpus > cpus:
-            fits = int(cpus // self._cpus)
-            valid = (
-                f"backend.actors <= {fits}"
-                if fits >= 1
-                else f"backend.cpus_per_actor <= {cpus:g} (no actor of {self._cpus:g} CPUs fits)"
-            )
-            raise CapacityError(
-                f"{count} actor(s) of backend.cpus_per_actor={self._cpus} CPU(s) do not fit the "
-                f"Ray cluster's {cpus:g} CPUs; valid: {valid}"
-            )
-        return count
+        fits = int(cpus // self._cpus)
+        if (count := fits if workers is None else workers) >= 1 and count * self._cpus <= cpus:
+            return count
+        none = f"backend.cpus_per_actor <= {cpus:g} (no actor of {self._cpus:g} CPUs fits)"
+        raise CapacityError(
+            f"{count} actor(s) of backend.cpus_per_actor={self._cpus} CPU(s) do not fit the "
+            f"Ray cluster's {cpus:g} CPUs; valid: "
+            + (f"backend.actors <= {fits}" if fits >= 1 else none)
+        )
 
     def _setup_nodes(self, nodes: list[tuple[str, str]]) -> None:
-        """Run node_setup on each (node id, ip) not set up yet, pinned to it, on all of them at
-        once (a table built on 80 nodes takes one build's time, not 80); a node it refuses, or
-        whose answer differs from the others', stops the backend."""
+        """node_setup on the (node id, ip) not set up yet, at once; a refusal stops the backend."""
         if self._node_setup is None:
             return
-        task = ray.remote(_on_node)
-        pending = [
-            (
-                node_id,
-                ip,
-                task.options(
-                    num_cpus=0, max_retries=0, scheduling_strategy=_pinned(node_id)
-                ).remote(self._node_setup),
-            )
-            for node_id, ip in nodes
-            if node_id not in self._nodes
-        ]
-        for node_id, ip, ref in pending:
+        task, pending = ray.remote(lambda setup: setup()), []
+        for node, ip in (n for n in nodes if n[0] not in self._nodes):
+            pinned = NodeAffinitySchedulingStrategy(node, soft=False)
+            on_node = task.options(num_cpus=0, max_retries=0, scheduling_strategy=pinned)
+            pending.append((node, ip, on_node.remote(self._node_setup)))
+        for node, ip, ref in pending:
             try:
                 answer = ray.get(ref, timeout=START_TIMEOUT_S)
             except RayTaskError as e:
@@ -194,194 +163,238 @@ class RayBackend(Replacing):
                 raise WorkerError(f"node {ip}: {refusal}", str(e)) from None
             if self._nodes and answer not in self._nodes.values():
                 raise WorkerError(f"node {ip} disagrees with the others on its set-up: {answer!r}")
-            self._nodes[node_id] = answer
+            self._nodes[node] = answer
 
-    # -- actors -----------------------------------------------------------------------------
+    def _alive(self, node: str) -> bool:
+        return any(n["NodeID"] == node and n["Alive"] for n in ray.nodes())
 
-    def _launch(self, index: int, factory: Callable[[], Any], replay: Sequence[Replayed]) -> _Slot:
-        """Start an actor; queue its replay behind its construction (Ray keeps their order)."""
-        actor = ray.remote(_Shell).options(
-            num_cpus=self._cpus,
-            max_restarts=0,
-            max_task_retries=0,
-            scheduling_strategy="SPREAD",
-            # one BLAS/OpenMP thread, as a pool worker: set before the actor's numpy loads
-            runtime_env={"env_vars": dict.fromkeys(THREAD_ENV, "1")},
-        )
-        slot = _Slot(index, actor.remote(factory), name=f"actor {index}")
+    def _launch(self, index: int, first: Callable[[], Any] | None = None) -> _Slot:
+        """An actor from `first`, or the restart factory with its replay queued behind it."""
+        factory, replay = (first, []) if first else (self._recovery.factory(), self._recovery.calls)
+        env = {"env_vars": dict.fromkeys(THREAD_ENV, "1")}  # 1 BLAS thread, before numpy loads
+        once = {"max_restarts": 0, "max_task_retries": 0, "scheduling_strategy": "SPREAD"}
+        shell = ray.remote(_Shell).options(num_cpus=self._cpus, runtime_env=env, **once)
+        actor = shell.remote(factory)
+        slot = _Slot(index, actor, actor.where.remote(), name=f"actor {index}")
         for call in replay:
             message = _dumps((call.method, *call.args))
             slot.bytes += len(message)
-            slot.unchecked.append((slot.handle.call.remote(message), call))
+            slot.unchecked.append((actor.call.remote(message), call))
         return slot
 
-    def _settle(self, slot: _Slot) -> None:
-        """Wait until the actor has started; its node must be set up before it is used."""
+    def _settle(self, slot: _Slot, watch: str = "") -> bool:
+        """Wait for the actor to start; set its node up. False if node `watch` is lost first."""
+        since = time.monotonic()
+        while not ray.wait([slot.where], timeout=1.0)[0]:  # polled: `watch` may be lost
+            if watch and not self._alive(watch):
+                return False
+            if time.monotonic() - since > START_TIMEOUT_S:
+                raise WorkerError(f"{slot.name} did not start in {START_TIMEOUT_S:.0f} s (no CPU?)")
         try:
-            node, ip, pid = ray.get(slot.handle.where.remote(), timeout=START_TIMEOUT_S)
-        except GetTimeoutError:
-            raise WorkerError(
-                f"{slot.name} did not start within {START_TIMEOUT_S:.0f} s (no free CPU in the "
-                "Ray cluster?)"
-            ) from None
+            node, ip, pid = ray.get(slot.where)
         except (RayActorError, RayTaskError) as e:
             raise self._error(slot, e) from None
-        slot.name, slot.node = f"actor {slot.index} (pid {pid} on {ip})", node
+        slot.name, slot.node, slot.ip = f"actor {slot.index} (pid {pid} on {ip})", node, ip
         self._setup_nodes([(node, ip)])
+        return True
 
     def _error(self, slot: _Slot, e: Exception) -> WorkerError:
-        if slot.silent_for is not None:
-            return WorkerDied(
-                f"{slot.name} was silent for {slot.silent_for:.0f} s (past the deadline, "
-                "backend.deadline_s): killed as hung"
-            )
+        if (silent := slot.silent_for) is not None:
+            why = "past the deadline, backend.deadline_s"
+            return WorkerDied(f"{slot.name} was silent for {silent:.0f} s ({why}): killed as hung")
         if isinstance(e, RayActorError) and not e.actor_init_failed:
-            return WorkerDied(f"{slot.name} died: {_death(e)}")
+            how = "unavailable, taken for dead" if isinstance(e, ActorUnavailableError) else "died"
+            return WorkerDied(f"{slot.name} {how}: {_death(e)}")
         cause = e.cause if isinstance(e, RayTaskError) else e
-        return WorkerError(f"{slot.name} failed: {_summary(cause)}", str(e))
+        summary = f"{type(cause).__name__}: {cause}".splitlines()[0]
+        return WorkerError(f"{slot.name} failed: {summary}", str(e))
 
-    def _silenced(self, slot: _Slot, seconds: float) -> None:
-        """An actor silent past its deadline: killed, so that what it owes fails as a death."""
-        slot.silent_for = seconds
-        with contextlib.suppress(Exception):
-            ray.kill(slot.handle, no_restart=True)
+    def _send(self, slot: _Slot, method: str, args: tuple[Any, ...], size: int, **kw: Any) -> None:
+        slot.bytes += size
+        call = _Call(slot, getattr(slot.handle, method).remote(*args), args, **kw)
+        call.clock = None if slot.queue else time.monotonic()
+        slot.queue.append(call)
 
-    def _get(self, slot: _Slot, ref: Any) -> Any:
-        deadline = self._deadline.seconds()
-        try:
-            return ray.get(ref, timeout=deadline)
-        except GetTimeoutError:
-            self._silenced(slot, deadline)
-            return ray.get(ref)  # the kill makes it fail at once
+    def _next(self) -> _Call | None:
+        """The first call in flight to end; None past the nearest deadline (then overdue)."""
+        calls = {c.ref: c for s in self._slots for c in s.queue}
+        limit, now = self._deadline.seconds(), time.monotonic()
+        timed = [c for c in calls.values() if c.clock is not None]
+        due = min((c.clock + limit * (c.hi - c.lo) for c in timed), default=now + limit)
+        ready, _ = ray.wait(list(calls), num_returns=1, timeout=max(0.0, due - now))
+        for c in [] if ready else timed:
+            if (silent := time.monotonic() - c.clock) > limit * (c.hi - c.lo):
+                _kill(c.slot, silent)
+        return calls[ready[0]] if ready else None
 
-    def _result(self, slot: _Slot, ref: Any) -> Any:
-        """An answer of the actor in `slot`, after checking what it replayed."""
+    def _result(self, call: _Call, retry: bool) -> Any:
+        """The ended `call`'s answer, once its actor's replay checks out. ActorUnavailableError:
+        "the task may or may not have been executed" (ray/exceptions.py; Ray never runs it twice
+        at max_task_retries=0, ray-project/ray#44212): a call that leaves the worker as it was
+        (`retry`: a range, a split, a call) goes again after a back-off, up to the deadline; a
+        broadcast or replay changes it (a tell twice is another theta): taken for dead."""
+        slot, now = call.slot, time.monotonic()
+        slot.queue.remove(call)
+        if slot.queue and slot.queue[0].clock is None:
+            slot.queue[0].clock = now
         try:
             while slot.unchecked:
-                replayed, call = slot.unchecked[0]
-                data = self._get(slot, replayed)
+                data = ray.get(slot.unchecked[0][0])  # done: it ran before `call`
                 slot.bytes += len(data)
-                self._recovery.check(slot.name, call, pickle.loads(data))
-                slot.unchecked.pop(0)
-            data = self._get(slot, ref)
+                self._recovery.check(slot.name, slot.unchecked.pop(0)[1], pickle.loads(data))
+            data = ray.get(call.ref)  # ready: _next waited for it
         except (RayActorError, RayTaskError) as e:
+            if isinstance(e, ActorUnavailableError) and retry and not slot.unchecked:
+                since = slot.unavailable = slot.unavailable or now
+                if slot.silent_for is None and now - since <= self._deadline.seconds():
+                    time.sleep(min(BACKOFF_S[1], max(BACKOFF_S[0], 2 * (now - since))))
+                    raise _Unavailable from None
+                _kill(slot, slot.silent_for or now - since)
             raise self._error(slot, e) from None
-        slot.bytes += len(data)
+        if call.clock is not None:
+            self._deadline.timed((now - call.clock) / (call.hi - call.lo))
+        slot.bytes, slot.unavailable = slot.bytes + len(data), None
         return pickle.loads(data)
 
-    def _submit(self, slot: _Slot, method: str, message: bytes) -> Any:
-        slot.bytes += len(message)
-        return getattr(slot.handle, method).remote(message)
-
-    def _replace(self, index: int, error: WorkerDied, lost_tasks: int) -> None:
-        """A new actor in slot `index`, from the restart factory, its replay queued; again if
-        it dies before it has started."""
+    def _lose(self, slot: _Slot, error: WorkerDied, lost_tasks: int) -> _Slot | None:
+        """A replacement for the dead actor of `slot`; None: its node is gone (see _drop)."""
         while True:
             self._recovery.lost(error)  # raises past the budget
-            old = self._slots[index]
-            with contextlib.suppress(Exception):
-                ray.kill(old.handle, no_restart=True)
-            new = self._launch(index, self._recovery.factory(), self._recovery.calls)
-            new.bytes += old.bytes  # the slot's traffic, whoever carried it
-            self._slots[index] = new
+            _kill(slot)
+            if slot.node and not self._alive(slot.node):
+                return self._drop(slot, slot, error)
+            new = self._launch(slot.index)
+            new.bytes += slot.bytes  # the slot's traffic, whoever carried it
+            self._slots[self._slots.index(slot)] = new
             try:
-                self._settle(new)
+                if not self._settle(new, watch=slot.node):
+                    return self._drop(new, slot, error)
             except WorkerDied as e:
-                error, lost_tasks = e, 0
+                slot, error, lost_tasks = new, e, 0
                 continue
             self._recovery.announce(error, lost_tasks, new.name)
-            return
+            return new
 
-    def _exchange(self, index: int, method: str, message: bytes) -> Any:
-        while True:
-            slot = self._slots[index]
+    def _drop(self, slot: _Slot, dead: _Slot, error: WorkerDied) -> None:
+        """`dead`'s node is lost: `slot` and the actors on that node are dropped."""
+        gone = [s for s in self._slots if s is slot or s.node == dead.node]
+        list(map(_kill, gone))
+        self._slots = [s for s in self._slots if s not in gone]
+        self.workers = len(self._slots)
+        if not self._slots:
+            raise WorkerError(f"{error}; node {dead.ip} lost, and no actor is left") from None
+        nodes, budget = len({s.node for s in self._slots}), self._recovery.max_failures
+        log.warning(
+            f"node {dead.ip} lost with its {len(gone)} actor(s) ({error}); going on with "
+            f"{self.workers} actor(s) on {nodes} node(s); replicas placed again when CPUs return "
+            f"(failure {self._recovery.failures} of at most {budget} this generation)"
+        )
+
+    def _grow(self) -> None:
+        """New actors, replaying, for those lost with their nodes, as far as free CPUs allow."""
+        short = self._asked - len(self._slots)
+        free = ray.available_resources().get("CPU", 0.0) if short > 0 else 0.0
+        for _ in range(min(short, int(free // self._cpus))):
+            slot, self._next_index = self._launch(self._next_index), self._next_index + 1
+            self._slots.append(slot)
             try:
-                return self._result(slot, self._submit(slot, method, message))
+                self._settle(slot)
             except WorkerDied as e:
-                self._replace(index, e, 0)
-
-    # -- the interface ----------------------------------------------------------------------
+                slot = self._lose(slot, e, 0) or slot
+            self.workers = len(self._slots)
+            log.warning("%s joined, replaying: %d actor(s) now", slot.name, self.workers)
 
     def map(self, tasks: Sequence[Any]) -> list[Any]:
+        self._grow()
         results: list[Any] = [None] * len(tasks)
-        pending = deque(enumerate(tasks))
-        inflight: dict[Any, tuple[int, int]] = {}  # ref -> (slot, task index)
-        sent: dict[Any, float] = {}  # ref -> when it was submitted
-
-        def deal(index: int) -> None:
-            if pending:
-                i, task = pending.popleft()
-                ref = self._submit(self._slots[index], "run", _dumps(task))
-                inflight[ref], sent[ref] = (index, i), time.monotonic()
-
-        for index in range(self.workers):
-            deal(index)
-        while inflight:
-            deadline = self._deadline.seconds()
-            due = min(sent[r] for r in inflight) + deadline
-            ready, _ = ray.wait(
-                list(inflight), num_returns=1, timeout=max(0.0, due - time.monotonic())
-            )
-            if not ready:  # an actor silent past its deadline: killed, read as dead next
-                for r, (index, _) in inflight.items():
-                    if time.monotonic() - sent[r] > deadline:
-                        self._silenced(self._slots[index], time.monotonic() - sent[r])
+        todo = deque([(0, len(tasks))] if tasks else [])  # ranges to deal; a lost one first
+        while True:
+            for slot in self._slots:
+                while todo and len(slot.queue) < IN_FLIGHT:
+                    lo, hi = todo.popleft()
+                    left = hi - lo + sum(b - a for a, b in todo)
+                    if hi - lo > (size := max(1, left // (CHUNKS * len(self._slots)))):
+                        todo.appendleft((lo + size, hi))
+                        hi = lo + size
+                    message = _dumps(list(tasks[lo:hi]))
+                    self._send(slot, "run_chunk", (message,), len(message), lo=lo, hi=hi)
+            if not any(slot.queue for slot in self._slots):
+                return results
+            if (call := self._next()) is None:
                 continue
-            [ref] = ready
-            index, i = inflight.pop(ref)
             try:
-                results[i] = self._result(self._slots[index], ref)
-                self._deadline.timed(time.monotonic() - sent.pop(ref))
+                results[call.lo : call.hi] = self._result(call, retry=True)
+            except _Unavailable:
+                todo.appendleft((call.lo, call.hi))
             except WorkerDied as e:
-                pending.appendleft((i, tasks[i]))  # dealt again, first
-                self._replace(index, e, 1)
-            deal(index)
-        return results
+                flying = [call, *(c for s in self._slots for c in s.queue)]
+                self._lose(call.slot, e, sum(c.hi - c.lo for c in flying if c.slot is call.slot))
+                lost = [(c.lo, c.hi) for c in flying if c.slot not in self._slots]  # its node's too
+                todo.extendleft(sorted(lost, reverse=True))  # dealt again, first
+
+    def _to_all(self, sends: dict[_Slot, tuple[Any, ...]], size: int, retry: bool) -> list[Any]:
+        """`call(*sends[slot])` on each slot at once (again on a replacement); the answers."""
+        answers: dict[int, Any] = {}
+        for i, (slot, args) in enumerate(sends.items()):
+            self._send(slot, "call", args, size, lo=i, hi=i + 1)
+        while any(s.queue for s in self._slots):
+            if (call := self._next()) is None:
+                continue
+            try:
+                answers[call.lo] = self._result(call, retry)
+                continue
+            except _Unavailable:
+                slot: _Slot | None = call.slot
+            except WorkerDied as e:
+                slot = self._lose(call.slot, e, 0)  # a broadcast's replays the ones before it
+            if slot is not None:
+                self._send(slot, "call", call.args, size, lo=call.lo, hi=call.hi)
+        return [answers[i] for i in sorted(answers)]
 
     def broadcast(self, method: str, *args: Any) -> list[Any]:
         message = _dumps((method, *args))
-        refs = [self._submit(slot, "call", message) for slot in self._slots]
-        answers = []
-        for index, ref in enumerate(refs):
-            try:
-                answers.append(self._result(self._slots[index], ref))
-            except WorkerDied as e:
-                self._replace(index, e, 0)  # replays the broadcasts before this one
-                answers.append(self._exchange(index, "call", message))
+        answers = self._to_all(dict.fromkeys(self._slots, (ray.put(message),)), len(message), False)
         self._recovery.broadcasted(method, args, answers[0])
         return answers
 
+    def split(self, method: str, *args: Any) -> list[Any]:
+        """Actor i: part i of the actors on its node (named by its id). Not replayed."""
+        message = _dumps((method, *args))
+        payload, nodes = ray.put(message), [slot.node for slot in self._slots]
+        sends = {
+            slot: (payload, nodes[:i].count(slot.node), nodes.count(slot.node), slot.node)
+            for i, slot in enumerate(self._slots)
+        }
+        return self._to_all(sends, len(message), True)
+
     def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:
-        return self._exchange(0, "call", _dumps((method, *args)))
+        message = _dumps((method, *args))
+        while not (answer := self._to_all({self._slots[0]: (message,)}, len(message), True)):
+            pass  # worker 0 was lost with its node: the next is worker 0 now
+        return answer[0]
 
     def _channels(self) -> list[Any]:
         return self._slots
 
     def close(self) -> None:
-        for slot in self._slots:
-            with contextlib.suppress(Exception):
-                ray.kill(slot.handle, no_restart=True)
-        self._slots = []
+        list(map(_kill, self._slots))
         if self._started_ray:
             ray.shutdown()
             self._started_ray = False
 
 
-def _pinned(node_id: str) -> NodeAffinitySchedulingStrategy:
-    return NodeAffinitySchedulingStrategy(node_id, soft=False)
-
-
-def _summary(cause: BaseException | None) -> str:
-    return f"{type(cause).__name__}: {cause}".splitlines()[0]
+def _kill(slot: _Slot, silent_for: float | None = None) -> None:  # silent past its deadline
+    slot.silent_for = slot.silent_for if silent_for is None else silent_for
+    with contextlib.suppress(Exception):
+        ray.kill(slot.handle, no_restart=True)
 
 
 def _death(e: RayActorError) -> str:
     """Ray's account of a death, in one line: why, with the exit type and detail it gives."""
     text = " ".join(str(e).split())
     why = re.search(r"The actor is dead because (.+?)\.", text)
-    kind = re.search(r"Worker exit type: (\S+)", text)
-    detail = re.search(r"Worker exit detail: (.+?\.)", text)
     out = why.group(1) if why else text[:160]
-    if kind:
+    if kind := re.search(r"Worker exit type: (\S+)", text):
+        detail = re.search(r"Worker exit detail: (.+?\.)", text)
         out += f" ({kind.group(1)}" + (f": {detail.group(1)}" if detail else "") + ")"
     return out

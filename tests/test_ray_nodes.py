@@ -1,0 +1,207 @@
+"""backend=ray's split, its dealing of tasks in ranges, an actor Ray cannot reach for a moment,
+and a node lost mid-run, on real loopback Ray clusters (ray.cluster_utils.Cluster).
+
+As in tests/test_ray.py, each test's cluster runs in a subprocess of its own,
+`python -m tests.test_ray_nodes <scenario>`, inside new network and PID namespaces where only
+`lo` is up, so that the kernel ends every process of the cluster with it; the scenario also
+shuts it down in a `finally`. The stand-in workers are in tests/test_ray_workers.py.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from .conftest import ROOT, make_config
+from .test_ray import SMOKE, needs_cluster, shas
+
+pytestmark = pytest.mark.xdist_group("ray")  # one Ray cluster at once, as in test_ray.py
+
+GENERATIONS = 18  # long enough for a node to go and another to come, mid-run
+
+
+def in_cluster(scenario: str, run_dir: Path, timeout: float = 300) -> str:
+    command = [
+        *("unshare", "--net", "--pid", "--fork", "--kill-child", "--mount-proc"),
+        *("sh", "-c", 'ip link set lo up && exec "$@"', "sh"),
+        *(sys.executable, "-m", "tests.test_ray_nodes", scenario, str(run_dir)),
+    ]
+    out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return out.stdout + out.stderr
+
+
+@needs_cluster
+@pytest.mark.slow
+def test_split_groups_actors_by_node_and_map_deals_ranges(tmp_path):
+    log = in_cluster("calls", tmp_path / "run")
+    report = json.loads((tmp_path / "report.json").read_text())
+    # split: 2 actors on the head, 1 on the other node; each node's numbered 0..k-1, named by
+    # the node's id, in slot order, and run where it says
+    nodes = report["slot_nodes"]
+    assert len(nodes) == 3 and sorted(nodes.count(n) for n in set(nodes)) == [1, 2]
+    for i, (tag, part, parts, machine, here, _pid) in enumerate(report["split"]):
+        assert (tag, machine, here) == ("g0", nodes[i], nodes[i])
+        assert parts == nodes.count(nodes[i]) and part == nodes[:i].count(nodes[i])
+    # map: serial's results in task order, in fewer calls than tasks, shrinking to single tasks
+    assert report["map_same"] and report["failures_after_map"] == 0
+    sizes = report["chunks"]
+    assert sum(sizes) == 60 and len(sizes) < 60 and sizes[0] == 5 and sizes[-1] == 1
+    # an actor unavailable once: a range is sent again (no failure); a broadcast is not sent
+    # twice (its actor is taken for dead and replaced, replaying)
+    assert report["unavailable_map_same"] and report["failures_after_unavailable_map"] == 0
+    assert report["broadcast"] == [6, 6, 6] and report["failures_after_broadcast"] == 1
+    assert "unavailable, taken for dead" in log and "replaying 1 broadcast(s)" in log
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory) -> Path:
+    from es_atari.core.loop import train
+
+    d = tmp_path_factory.mktemp("serial") / "run"
+    return train(make_config(*SMOKE, "backend=serial", f"budget.generations={GENERATIONS}"), d)
+
+
+@needs_cluster
+@pytest.mark.slow
+def test_a_node_lost_mid_run_costs_one_failure_and_its_actors_come_back(tmp_path, serial):
+    d = tmp_path / "run"
+    log = in_cluster("node", d, timeout=480)
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["removed"] and report["added"] is True, report
+    assert shas(d) == shas(serial), log[-3000:]
+    df = pd.read_csv(d / "progress.csv")
+    assert df["worker_failures"].sum() == 1, df["worker_failures"].tolist()
+    workers = df["workers"].tolist()
+    assert workers[0] == 3 and 2 in workers and workers[-1] == 3, workers
+    (line,) = [x for x in log.splitlines() if " lost with its " in x]
+    assert line.startswith("node 127.0.0.1 lost with its 1 actor(s)")
+    assert "going on with 2 actor(s) on 2 node(s); replicas placed again when CPUs" in line
+    assert len([x for x in log.splitlines() if "joined, replaying" in x]) == 1
+
+
+# --- what runs inside the namespace ---------------------------------------------------------
+
+
+def _calls(address: str, report: dict) -> None:
+    """split, map and unavailability on a 3-actor backend of Parts (2 on the head)."""
+    import ray
+    from ray.exceptions import ActorUnavailableError
+
+    from es_atari.core.backends import make_backend
+    from es_atari.core.backends.ray import RayBackend
+
+    from .test_ray_workers import Parts
+
+    sent: list[tuple[str, int]] = []  # (method, tasks) of every call sent
+    once: set[str] = set()  # methods whose next call's answer first reads as unavailable
+    unreachable: set = set()
+    send, get = RayBackend._send, ray.get
+
+    def counted(self, slot, method, args, size, **kw):
+        send(self, slot, method, args, size, **kw)
+        sent.append((method, kw.get("hi", 1) - kw.get("lo", 0)))
+        if method in once:
+            once.discard(method)
+            unreachable.add(slot.queue[-1].ref)
+
+    def flaky(ref, *args, **kwargs):
+        if not isinstance(ref, list) and ref in unreachable:
+            unreachable.discard(ref)
+            raise ActorUnavailableError("injected by the test", None)
+        return get(ref, *args, **kwargs)
+
+    RayBackend._send, ray.get = counted, flaky  # type: ignore[method-assign]
+    backend = make_backend("ray", Parts, None, max_failures=2, address=address)
+    try:
+        report["slot_nodes"] = [slot.node for slot in backend._slots]
+        report["split"] = backend.split("part", "g0")
+        tasks = list(range(60))
+        sent.clear()
+        report["map_same"] = backend.map(tasks) == [Parts().run(t) for t in tasks]
+        report["chunks"] = [n for method, n in sent if method == "run_chunk"]
+        report["failures_after_map"] = backend.failures()
+        backend.broadcast("add", 1)
+        once.add("run_chunk")
+        report["unavailable_map_same"] = backend.map(tasks) == [Parts(1).run(t) for t in tasks]
+        report["failures_after_unavailable_map"] = backend.failures()
+        once.add("call")
+        report["broadcast"] = backend.broadcast("add", 5)
+        report["failures_after_broadcast"] = backend.failures()
+    finally:
+        backend.close()
+        RayBackend._send, ray.get = send, get  # type: ignore[method-assign]
+
+
+def _lose_a_node_then_add_one(cluster, run_dir: Path, report: dict) -> None:
+    from es_atari.core import runlog
+
+    def logged(n: int) -> None:
+        deadline = time.time() + 240
+        while runlog.logged_generations(run_dir) < n and time.time() < deadline:
+            time.sleep(0.05)
+
+    logged(2)
+    time.sleep(0.3)  # generation 2 is under way
+    cluster.remove_node(next(iter(cluster.worker_nodes)))
+    report["removed"] = time.time()
+    # the CPUs come back, on a new node (`ray start`: Cluster.add_node must run in the main
+    # thread; the namespace ends its processes with the others)
+    ray = Path(sys.executable).parent / "ray"
+    started = subprocess.run(
+        [
+            str(ray),
+            "start",
+            f"--address={cluster.address}",
+            "--num-cpus=1",
+            "--disable-usage-stats",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    report["added"] = started.returncode == 0 or started.stderr[-2000:]
+
+
+def main(name: str, run_dir: str) -> None:
+    import logging
+
+    from ray.cluster_utils import Cluster
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
+    head_cpus, nodes = {"calls": (2, 1), "node": (1, 2)}[name]
+    cluster = Cluster(
+        initialize_head=True, head_node_args={"num_cpus": head_cpus, "include_dashboard": False}
+    )
+    report: dict = {}
+    try:
+        for _ in range(nodes):
+            cluster.add_node(num_cpus=1)
+        cluster.wait_for_nodes()
+        if name == "calls":
+            _calls(cluster.address, report)
+        else:
+            from es_atari.core.loop import train
+
+            threading.Thread(
+                target=_lose_a_node_then_add_one,
+                args=(cluster, Path(run_dir), report),
+                daemon=True,
+            ).start()
+            overrides = ("backend=ray", f"backend.address={cluster.address}")
+            config = make_config(*SMOKE, *overrides, f"budget.generations={GENERATIONS}")
+            train(config, Path(run_dir))
+    finally:
+        Path(run_dir).parent.mkdir(parents=True, exist_ok=True)
+        (Path(run_dir).parent / "report.json").write_text(json.dumps(report))
+        cluster.shutdown()
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])
