@@ -1,10 +1,32 @@
-"""Algorithm 2 on a Ray cluster: one worker (a Replica) per Ray actor, whose calls run one at a
-time in the order submitted (Moritz et al. 2018, OSDI); messages pickled by hand, their bytes
-counted as the pool's are. `map` deals ranges of tasks, two calls in flight per actor, down to
-single tasks (guided scheduling); a broadcast or split goes to the object store once. A node
-runs `node_setup` once before its first actor. A dead actor is replaced as a pool worker is
-(recovery.py; max_restarts=0: Ray would restart it at the seed's theta); a lost node is one
-failure: the run goes on with the others, and new actors join, replaying, when CPUs are free."""
+"""Algorithm 2 on a Ray cluster: one worker (a Replica, with its own theta and Adam moments) per
+Ray actor (Moritz et al. 2018, "Ray: A Distributed Framework for Emerging AI Applications",
+OSDI; actors are stateful workers whose methods run one at a time, in the order a caller
+submitted them). The cluster itself (joining it, the nodes and their set-up) is ray_cluster.py.
+
+Per generation the driver deals each actor task descriptions, sends one broadcast (the returns)
+and one split (the machine's share of the gradient), and gets back scalar results: the same
+messages as the process pool, pickled by hand so that their bytes are counted the same way
+(Ray's own framing is not counted, as the pool does not count the pipe's).
+
+* `map` deals contiguous ranges of tasks, one Ray call each, up to IN_FLIGHT calls queued per
+  actor so that an actor never waits a round trip for work, each range at most (tasks not dealt
+  yet) / (CHUNKS x actors), down to single tasks at the tail (guided scheduling). Results are
+  stored by task index: the update cannot tell how the tasks were dealt.
+* `broadcast` and `split` put their message in the object store once and pass it by reference;
+  their answers, like a range's, are taken as they come (`ray.wait` with the deadline), never by
+  a blocking get per actor. A split numbers the actors of each node (its machine) 0..k-1.
+* A deadline per call (per task for a range): an actor silent past it is killed and counts dead.
+
+An actor that dies (its process killed or out of memory) is replaced as a pool worker is
+(es_atari/core/backends/recovery.py): Ray restarts nothing by itself (max_restarts=0), as a
+restarted actor would come back at the seed's theta. The replacement's replay is queued right
+behind its construction and its first task behind the replay (an actor runs its calls in
+order), and its replayed answers are checked before any result of it is used. A lost node (its
+actors dead at once, the node no longer alive) is one failure: its actors are dropped, their
+tasks dealt again, and the run goes on with the nodes left; new actors are placed, replaying,
+when free CPUs return. An actor that is unavailable for a while (ActorUnavailableError) has a
+call that leaves it as it was sent again; a broadcast is not (see `_result`).
+"""
 
 from __future__ import annotations
 
@@ -12,7 +34,6 @@ import contextlib
 import logging
 import os
 import pickle
-import re
 import signal
 import time
 from collections import deque
@@ -22,15 +43,14 @@ from typing import Any
 
 import ray
 from ray.exceptions import ActorUnavailableError, RayActorError, RayTaskError
-from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from es_atari.core.backends import CapacityError, WorkerDied, WorkerError, remote_method
+from es_atari.core.backends import WorkerDied, WorkerError, remote_method
+from es_atari.core.backends import ray_cluster as cluster
 from es_atari.core.backends.recovery import Deadline, Recovery, Replacing, Replayed, Restart
 from es_atari.core.threads import THREAD_ENV, pin_threads
 
 log = logging.getLogger("es_atari")
 
-START_TIMEOUT_S = 600.0  # an actor that has not started by then (no free CPU?) is an error
 IN_FLIGHT = 2  # calls of a `map` queued per actor
 CHUNKS = 4  # a range is at most (tasks not dealt yet) / (CHUNKS * actors)
 BACKOFF_S = (0.1, 2.0)  # the first and the longest pause before an unavailable call goes again
@@ -107,10 +127,9 @@ class RayBackend(Replacing):
         self._nodes: dict[str, Any] = {}  # node id -> its node_setup answer
         self._recovery = Recovery(factory, max_failures, restart)
         try:
-            self._connect(address)
-            self.workers = self._asked = self._next_index = self._count(workers)
-            nodes = [n for n in ray.nodes() if n["Alive"] and n["Resources"].get("CPU", 0) > 0]
-            self._setup_nodes([(n["NodeID"], n["NodeManagerAddress"]) for n in nodes])
+            self._started_ray = cluster.connect(address)
+            self.workers = self._asked = self._next_index = cluster.actor_count(workers, self._cpus)
+            cluster.set_up(node_setup, cluster.live_nodes(), self._nodes)
             self._slots = [self._launch(i, factory) for i in range(self.workers)]
             for slot in list(self._slots):
                 try:
@@ -120,53 +139,6 @@ class RayBackend(Replacing):
         except BaseException:
             self.close()
             raise
-
-    def _connect(self, address: str | None) -> None:
-        if ray.is_initialized():  # inside a Ray job already (a sweep job on the cluster)
-            return
-        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reporting from runs
-        from es_atari.core.rundir import signal_handlers_kept
-
-        # None: a new local Ray, not one found here; actors' output stays in Ray's logs
-        kw = {"address": address, "logging_level": logging.WARNING, "log_to_driver": False}
-        kw.update({"address": "local", "include_dashboard": False} if address is None else {})
-        with signal_handlers_kept():  # ray.init takes SIGINT and SIGTERM for itself
-            ray.init(**kw)
-        self._started_ray = True
-
-    def _count(self, workers: int | None) -> int:
-        cpus = ray.cluster_resources().get("CPU", 0.0)
-        fits = int(cpus // self._cpus)
-        if (count := fits if workers is None else workers) >= 1 and count * self._cpus <= cpus:
-            return count
-        none = f"backend.cpus_per_actor <= {cpus:g} (no actor of {self._cpus:g} CPUs fits)"
-        raise CapacityError(
-            f"{count} actor(s) of backend.cpus_per_actor={self._cpus} CPU(s) do not fit the "
-            f"Ray cluster's {cpus:g} CPUs; valid: "
-            + (f"backend.actors <= {fits}" if fits >= 1 else none)
-        )
-
-    def _setup_nodes(self, nodes: list[tuple[str, str]]) -> None:
-        """node_setup on the (node id, ip) not set up yet, at once; a refusal stops the backend."""
-        if self._node_setup is None:
-            return
-        task, pending = ray.remote(lambda setup: setup()), []
-        for node, ip in (n for n in nodes if n[0] not in self._nodes):
-            pinned = NodeAffinitySchedulingStrategy(node, soft=False)
-            on_node = task.options(num_cpus=0, max_retries=0, scheduling_strategy=pinned)
-            pending.append((node, ip, on_node.remote(self._node_setup)))
-        for node, ip, ref in pending:
-            try:
-                answer = ray.get(ref, timeout=START_TIMEOUT_S)
-            except RayTaskError as e:
-                refusal = str(e.cause or e).splitlines()[0]  # node_setup's own one-line message
-                raise WorkerError(f"node {ip}: {refusal}", str(e)) from None
-            if self._nodes and answer not in self._nodes.values():
-                raise WorkerError(f"node {ip} disagrees with the others on its set-up: {answer!r}")
-            self._nodes[node] = answer
-
-    def _alive(self, node: str) -> bool:
-        return any(n["NodeID"] == node and n["Alive"] for n in ray.nodes())
 
     def _launch(self, index: int, first: Callable[[], Any] | None = None) -> _Slot:
         """An actor from `first`, or the restart factory with its replay queued behind it."""
@@ -186,16 +158,18 @@ class RayBackend(Replacing):
         """Wait for the actor to start; set its node up. False if node `watch` is lost first."""
         since = time.monotonic()
         while not ray.wait([slot.where], timeout=1.0)[0]:  # polled: `watch` may be lost
-            if watch and not self._alive(watch):
+            if watch and not cluster.alive(watch):
                 return False
-            if time.monotonic() - since > START_TIMEOUT_S:
-                raise WorkerError(f"{slot.name} did not start in {START_TIMEOUT_S:.0f} s (no CPU?)")
+            if time.monotonic() - since > cluster.START_TIMEOUT_S:
+                raise WorkerError(
+                    f"{slot.name} did not start in {cluster.START_TIMEOUT_S:.0f} s (no CPU?)"
+                )
         try:
             node, ip, pid = ray.get(slot.where)
         except (RayActorError, RayTaskError) as e:
             raise self._error(slot, e) from None
         slot.name, slot.node, slot.ip = f"actor {slot.index} (pid {pid} on {ip})", node, ip
-        self._setup_nodes([(node, ip)])
+        cluster.set_up(self._node_setup, [(node, ip)], self._nodes)
         return True
 
     def _error(self, slot: _Slot, e: Exception) -> WorkerError:
@@ -204,7 +178,7 @@ class RayBackend(Replacing):
             return WorkerDied(f"{slot.name} was silent for {silent:.0f} s ({why}): killed as hung")
         if isinstance(e, RayActorError) and not e.actor_init_failed:
             how = "unavailable, taken for dead" if isinstance(e, ActorUnavailableError) else "died"
-            return WorkerDied(f"{slot.name} {how}: {_death(e)}")
+            return WorkerDied(f"{slot.name} {how}: {cluster.death(e)}")
         cause = e.cause if isinstance(e, RayTaskError) else e
         summary = f"{type(cause).__name__}: {cause}".splitlines()[0]
         return WorkerError(f"{slot.name} failed: {summary}", str(e))
@@ -261,7 +235,7 @@ class RayBackend(Replacing):
         while True:
             self._recovery.lost(error)  # raises past the budget
             _kill(slot)
-            if slot.node and not self._alive(slot.node):
+            if slot.node and not cluster.alive(slot.node):
                 return self._drop(slot, slot, error)
             new = self._launch(slot.index)
             new.bytes += slot.bytes  # the slot's traffic, whoever carried it
@@ -278,7 +252,8 @@ class RayBackend(Replacing):
     def _drop(self, slot: _Slot, dead: _Slot, error: WorkerDied) -> None:
         """`dead`'s node is lost: `slot` and the actors on that node are dropped."""
         gone = [s for s in self._slots if s is slot or s.node == dead.node]
-        list(map(_kill, gone))
+        for dropped in gone:
+            _kill(dropped)
         self._slots = [s for s in self._slots if s not in gone]
         self.workers = len(self._slots)
         if not self._slots:
@@ -377,7 +352,8 @@ class RayBackend(Replacing):
         return self._slots
 
     def close(self) -> None:
-        list(map(_kill, self._slots))
+        for slot in self._slots:
+            _kill(slot)
         if self._started_ray:
             ray.shutdown()
             self._started_ray = False
@@ -387,14 +363,3 @@ def _kill(slot: _Slot, silent_for: float | None = None) -> None:  # silent past 
     slot.silent_for = slot.silent_for if silent_for is None else silent_for
     with contextlib.suppress(Exception):
         ray.kill(slot.handle, no_restart=True)
-
-
-def _death(e: RayActorError) -> str:
-    """Ray's account of a death, in one line: why, with the exit type and detail it gives."""
-    text = " ".join(str(e).split())
-    why = re.search(r"The actor is dead because (.+?)\.", text)
-    out = why.group(1) if why else text[:160]
-    if kind := re.search(r"Worker exit type: (\S+)", text):
-        detail = re.search(r"Worker exit detail: (.+?\.)", text)
-        out += f" ({kind.group(1)}" + (f": {detail.group(1)}" if detail else "") + ")"
-    return out
