@@ -9,6 +9,7 @@ shuts it down in a `finally`. The stand-in workers are in tests/test_ray_workers
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -59,6 +60,11 @@ def test_split_groups_actors_by_node_and_map_deals_ranges(tmp_path):
     assert report["unavailable_map_same"] and report["failures_after_unavailable_map"] == 0
     assert report["broadcast"] == [6, 6, 6] and report["failures_after_broadcast"] == 1
     assert "unavailable, taken for dead" in log and "replaying 1 broadcast(s)" in log
+    # an actor that dies mid-map: its replacement takes 8 s to start, and the others deal on
+    # meanwhile (they play all 200 tasks before it is up); it then catches up on the broadcasts
+    assert report["slow_map_same"] and report["failures_after_slow"] == 1
+    assert report["results_while_starting"] > 0 and report["slow_map_s"] < 6.0
+    assert report["after_slow"] == [6, 6, 6]
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +96,7 @@ def test_a_node_lost_mid_run_costs_one_failure_and_its_actors_come_back(tmp_path
 # --- what runs inside the namespace ---------------------------------------------------------
 
 
-def _calls(address: str, report: dict) -> None:
+def _calls(address: str, run_dir: Path, report: dict) -> None:
     """split, map and unavailability on a 3-actor backend of Parts (2 on the head)."""
     import ray
     from ray.exceptions import ActorUnavailableError
@@ -119,7 +125,10 @@ def _calls(address: str, report: dict) -> None:
         return get(ref, *args, **kwargs)
 
     RayBackend._send, ray.get = counted, flaky  # type: ignore[method-assign]
-    backend = make_backend("ray", Parts, None, max_failures=2, address=address)
+    slow = Path(run_dir) / "slow-start"
+    slow.parent.mkdir(parents=True, exist_ok=True)
+    factory = functools.partial(Parts, 0, str(slow))
+    backend = make_backend("ray", factory, None, max_failures=2, address=address)
     try:
         report["slot_nodes"] = [slot.node for slot in backend._slots]
         report["split"] = backend.split("part", "g0")
@@ -135,9 +144,47 @@ def _calls(address: str, report: dict) -> None:
         once.add("call")
         report["broadcast"] = backend.broadcast("add", 5)
         report["failures_after_broadcast"] = backend.failures()
+        _slow_replacement(backend, slow, report)
     finally:
         backend.close()
         RayBackend._send, ray.get = send, get  # type: ignore[method-assign]
+
+
+def _slow_replacement(backend, slow: Path, report: dict) -> None:
+    """An actor dies mid-map and its replacement is slow to start: when did results come?"""
+    from es_atari.core.backends.ray import RayBackend
+
+    from .test_ray_workers import Parts
+
+    slow.touch()  # from now on a new actor takes 8 s to build
+    lost: list[float] = []
+    results: list[tuple[float, int]] = []
+    lose, result = RayBackend._lose, RayBackend._result
+
+    def timed_lose(self, slot, error, lost_tasks):
+        lost.append(time.monotonic())
+        return lose(self, slot, error, lost_tasks)
+
+    def timed_result(self, call, retry):
+        out = result(self, call, retry)
+        results.append((time.monotonic(), call.slot.started))
+        return out
+
+    RayBackend._lose, RayBackend._result = timed_lose, timed_result  # type: ignore[method-assign]
+    try:
+        tasks: list = list(range(200))
+        tasks[20] = str(slow.parent / "die-once")
+        start = time.monotonic()
+        got = backend.map(tasks)
+        report["slow_map_s"] = time.monotonic() - start
+        want = [Parts(6).run(t) for t in range(200)]
+        want[20] = (tasks[20], 6)
+        report["slow_map_same"] = got == want
+        report["failures_after_slow"] = backend.failures()
+        report["results_while_starting"] = sum(0 < t - lost[0] < 7.5 for t, _ in results) if lost else 0
+        report["after_slow"] = backend.broadcast("add", 0)
+    finally:
+        RayBackend._lose, RayBackend._result = lose, result  # type: ignore[method-assign]
 
 
 def _lose_a_node_then_add_one(cluster, run_dir: Path, report: dict) -> None:
@@ -185,7 +232,7 @@ def main(name: str, run_dir: str) -> None:
             cluster.add_node(num_cpus=1)
         cluster.wait_for_nodes()
         if name == "calls":
-            _calls(cluster.address, report)
+            _calls(cluster.address, run_dir, report)
         else:
             from es_atari.core.loop import train
 

@@ -11,14 +11,22 @@ class Parts:
     """A worker with state (`add` broadcasts change it), whose tasks and split parts say where
     they ran."""
 
-    def __init__(self, total: int = 0) -> None:
+    def __init__(self, total: int = 0, slow_start: str = "") -> None:
+        if slow_start and os.path.exists(slow_start):  # a replacement that takes a while
+            time.sleep(8.0)
         self.total = total
 
     def add(self, x: int) -> int:
         self.total += x
         return self.total
 
-    def run(self, task: int) -> tuple[int, int]:
+    def run(self, task: int | str) -> tuple[int | str, int]:
+        if isinstance(task, str):  # a path: the first actor to create it dies
+            try:
+                os.close(os.open(task, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            except FileExistsError:
+                return task, self.total
+            os._exit(1)
         time.sleep(0.01 * (task % 3))  # uneven tasks, as episodes are
         return task, task * task + self.total
 

@@ -90,6 +90,8 @@ class _Slot:
     queue: deque[_Call] = field(default_factory=deque)  # its calls in flight, in order
     silent_for: float | None = None  # set when it was killed for its silence
     unavailable: float | None = None  # since when its calls fail as unavailable
+    started: bool = False  # it has been built, its node set up (see _started)
+    after: _Slot | None = None  # the dead actor it replaces (its node may be lost yet)
 
 
 @dataclass(eq=False)
@@ -154,23 +156,32 @@ class RayBackend(Replacing):
             slot.unchecked.append((actor.call.remote(message), call))
         return slot
 
-    def _settle(self, slot: _Slot, watch: str = "") -> bool:
-        """Wait for the actor to start; set its node up. False if node `watch` is lost first."""
-        since = time.monotonic()
-        while not ray.wait([slot.where], timeout=1.0)[0]:  # polled: `watch` may be lost
-            if watch and not cluster.alive(watch):
-                return False
-            if time.monotonic() - since > cluster.START_TIMEOUT_S:
-                raise WorkerError(
-                    f"{slot.name} did not start in {cluster.START_TIMEOUT_S:.0f} s (no CPU?)"
-                )
+    def _settle(self, slot: _Slot) -> None:
+        """Wait for one of the first actors to start (a replacement is not waited for)."""
+        if not ray.wait([slot.where], timeout=cluster.START_TIMEOUT_S)[0]:
+            raise WorkerError(
+                f"{slot.name} did not start in {cluster.START_TIMEOUT_S:.0f} s (no free CPU?)"
+            )
+        self._started(slot)
+
+    def _ready(self, slot: _Slot) -> bool:
+        """Whether the actor has started (without waiting): a starting one is dealt no tasks,
+        so the others' work does not queue behind its construction and replay."""
+        if not slot.started and ray.wait([slot.where], timeout=0)[0]:
+            self._started(slot)
+        return slot.started
+
+    def _started(self, slot: _Slot) -> None:
+        """Its node and pid, once built; its node is set up before any result of it is used."""
+        if slot.started:
+            return
         try:
             node, ip, pid = ray.get(slot.where)
         except (RayActorError, RayTaskError) as e:
             raise self._error(slot, e) from None
         slot.name, slot.node, slot.ip = f"actor {slot.index} (pid {pid} on {ip})", node, ip
         cluster.set_up(self._node_setup, [(node, ip)], self._nodes)
-        return True
+        slot.started = True
 
     def _error(self, slot: _Slot, e: Exception) -> WorkerError:
         if (silent := slot.silent_for) is not None:
@@ -192,12 +203,16 @@ class RayBackend(Replacing):
     def _next(self) -> _Call | None:
         """The first call in flight to end; None past the nearest deadline (then overdue)."""
         calls = {c.ref: c for s in self._slots for c in s.queue}
-        limit, now = self._deadline.seconds(), time.monotonic()
+        limit, first, now = self._deadline.seconds(), self._deadline.first, time.monotonic()
+
+        def allowed(c: _Call) -> float:  # a call to a starting actor waits for its start too
+            return (limit if c.slot.started else max(limit, first)) * (c.hi - c.lo)
+
         timed = [c for c in calls.values() if c.clock is not None]
-        due = min((c.clock + limit * (c.hi - c.lo) for c in timed), default=now + limit)
+        due = min((c.clock + allowed(c) for c in timed), default=now + limit)
         ready, _ = ray.wait(list(calls), num_returns=1, timeout=max(0.0, due - now))
         for c in [] if ready else timed:
-            if (silent := time.monotonic() - c.clock) > limit * (c.hi - c.lo):
+            if (silent := time.monotonic() - c.clock) > allowed(c):
                 _kill(c.slot, silent)
         return calls[ready[0]] if ready else None
 
@@ -212,6 +227,7 @@ class RayBackend(Replacing):
         if slot.queue and slot.queue[0].clock is None:
             slot.queue[0].clock = now
         try:
+            self._started(slot)  # built before it ran `call`
             while slot.unchecked:
                 data = ray.get(slot.unchecked[0][0])  # done: it ran before `call`
                 slot.bytes += len(data)
@@ -231,23 +247,23 @@ class RayBackend(Replacing):
         return pickle.loads(data)
 
     def _lose(self, slot: _Slot, error: WorkerDied, lost_tasks: int) -> _Slot | None:
-        """A replacement for the dead actor of `slot`; None: its node is gone (see _drop)."""
-        while True:
-            self._recovery.lost(error)  # raises past the budget
-            _kill(slot)
-            if slot.node and not cluster.alive(slot.node):
-                return self._drop(slot, slot, error)
-            new = self._launch(slot.index)
-            new.bytes += slot.bytes  # the slot's traffic, whoever carried it
-            self._slots[self._slots.index(slot)] = new
-            try:
-                if not self._settle(new, watch=slot.node):
-                    return self._drop(new, slot, error)
-            except WorkerDied as e:
-                slot, error, lost_tasks = new, e, 0
-                continue
-            self._recovery.announce(error, lost_tasks, new.name)
-            return new
+        """A replacement for the dead actor of `slot`, started but not waited for (the others
+        go on meanwhile); None: its node is gone (see _drop)."""
+        dead = slot if slot.started or slot.after is None else slot.after
+        if slot is not dead and not cluster.alive(dead.node):
+            return self._drop(slot, dead, error)  # placed on the lost node: counted already
+        self._recovery.lost(error)  # raises past the budget
+        _kill(slot)
+        if slot.node and not cluster.alive(slot.node):
+            return self._drop(slot, slot, error)
+        new = self._launch(slot.index)
+        new.bytes, new.after = (
+            new.bytes + slot.bytes,
+            dead,
+        )  # the slot's traffic, whoever carried it
+        self._slots[self._slots.index(slot)] = new
+        self._recovery.announce(error, lost_tasks, new.name)
+        return new
 
     def _drop(self, slot: _Slot, dead: _Slot, error: WorkerDied) -> None:
         """`dead`'s node is lost: `slot` and the actors on that node are dropped."""
@@ -272,10 +288,6 @@ class RayBackend(Replacing):
         for _ in range(min(short, int(free // self._cpus))):
             slot, self._next_index = self._launch(self._next_index), self._next_index + 1
             self._slots.append(slot)
-            try:
-                self._settle(slot)
-            except WorkerDied as e:
-                slot = self._lose(slot, e, 0) or slot
             self.workers = len(self._slots)
             log.warning("%s joined, replaying: %d actor(s) now", slot.name, self.workers)
 
@@ -284,7 +296,13 @@ class RayBackend(Replacing):
         results: list[Any] = [None] * len(tasks)
         todo = deque([(0, len(tasks))] if tasks else [])  # ranges to deal; a lost one first
         while True:
-            for slot in self._slots:
+            for slot in list(self._slots):
+                try:
+                    if slot not in self._slots or not self._ready(slot):
+                        continue
+                except WorkerDied as e:  # it died while it was starting
+                    self._lose(slot, e, 0)
+                    continue
                 while todo and len(slot.queue) < IN_FLIGHT:
                     lo, hi = todo.popleft()
                     left = hi - lo + sum(b - a for a, b in todo)
@@ -294,7 +312,10 @@ class RayBackend(Replacing):
                     message = _dumps(list(tasks[lo:hi]))
                     self._send(slot, "run_chunk", (message,), len(message), lo=lo, hi=hi)
             if not any(slot.queue for slot in self._slots):
-                return results
+                if not todo:
+                    return results
+                self._await_start()  # every actor left is starting
+                continue
             if (call := self._next()) is None:
                 continue
             try:
@@ -306,6 +327,11 @@ class RayBackend(Replacing):
                 self._lose(call.slot, e, sum(c.hi - c.lo for c in flying if c.slot is call.slot))
                 lost = [(c.lo, c.hi) for c in flying if c.slot not in self._slots]  # its node's too
                 todo.extendleft(sorted(lost, reverse=True))  # dealt again, first
+
+    def _await_start(self) -> None:
+        starting = [slot.where for slot in self._slots if not slot.started]
+        if not ray.wait(starting, num_returns=1, timeout=cluster.START_TIMEOUT_S)[0]:
+            raise WorkerError(f"no actor started in {cluster.START_TIMEOUT_S:.0f} s (no free CPU?)")
 
     def _to_all(self, sends: dict[_Slot, tuple[Any, ...]], size: int, retry: bool) -> list[Any]:
         """`call(*sends[slot])` on each slot at once (again on a replacement); the answers."""
