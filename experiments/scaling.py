@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from experiments.scaling_calibrate import calibrate
+from experiments.scaling_dealers import DealerGeneration
 from experiments.scaling_model import Costs, Generation, Layout, Update, lpt_makespan
 from experiments.scaling_validate import figure, summary
 
@@ -46,6 +47,7 @@ LATENCY_S = 100e-6  # one message one way on a cluster's LAN: assumed (loopback 
 FETCH_BYTES_PER_S = 1e9  # a machine fetching the put tell from the object store: assumed
 ATARI_DIM, HUMANOID_DIM = 1_005_670, 159_505  # run.json n_params of Pong and of Humanoid
 HUMANOID_STEPS_PER_S = 2950.0  # docs/mujoco.md: one process, whole run_episode calls
+DEALERS = "after_dealers"  # the dynamic dealer per machine (experiments/scaling_dealers.py)
 UNTRUNCATED_CV = 0.3  # assumed spread of an Atari generation's uncut episode lengths
 ISOLATED_MARK = "ES_ATARI_SCALING_NS"
 WRAPPER = (
@@ -147,9 +149,6 @@ def workloads(samples: int) -> dict[str, Any]:
     return out
 
 
-# --- rows ---------------------------------------------------------------------------------------
-
-
 def simulate(
     layout: Layout,
     costs: Costs,
@@ -157,11 +156,18 @@ def simulate(
     episodes: Sequence[float],
     design: str,
     dealers: bool = False,
+    **tree: Any,
 ) -> dict[str, Any]:
-    """One generation's row: its times, efficiency and the ideal schedule's efficiency."""
-    out: dict[str, Any] = Generation(
-        layout, costs, update, episodes, design, dealers, chunk_divisor()
-    ).run()
+    """One generation's row: its times, efficiency and the ideal schedule's efficiency.
+    `after_dealers`: dealers dealing ranges on demand (`tree`: DealerGeneration's group, feed);
+    `dealers` with `after`: a dealer per machine with a static equal share."""
+    if design == DEALERS:
+        model: Generation = DealerGeneration(
+            layout, costs, update, episodes, chunk_divisor(), **tree
+        )
+    else:
+        model = Generation(layout, costs, update, episodes, design, dealers, chunk_divisor())
+    out: dict[str, Any] = model.run()
     total, cpus = float(np.sum(episodes)), layout.actors
     ideal = lpt_makespan(episodes, cpus)
     gen = out["seconds_per_generation"]
@@ -194,7 +200,7 @@ def rows_for(
 ) -> list[dict[str, Any]]:
     """Means over the workload's sampled generations, per CPU count and design."""
     rows = []
-    designs = ("after",) if dealers else ("before", "after")
+    designs = ("after",) if dealers else ("before", "after", DEALERS)
     for n in cpus:
         for design in designs:
             gens = [
@@ -209,9 +215,6 @@ def rows_for(
                 row["dealers"] = row["machines"]
             rows.append(row)
     return rows
-
-
-# --- calibration into the model's costs ----------------------------------------------------------
 
 
 def model_costs(cal: dict[str, Any], message: str, bytes_: float, latency: float) -> Costs:
@@ -248,10 +251,9 @@ def tell_message(population: int, dim: int) -> tuple:
     return ("nothing", 0, indices, rng.normal(size=(pairs, 2)))
 
 
-# --- the run --------------------------------------------------------------------------------------
-
-
-def report(cal: dict[str, Any], samples: int, cpus: Sequence[int]) -> dict[str, Any]:
+def report(
+    cal: dict[str, Any], samples: int, cpus: Sequence[int], sweep: bool = True
+) -> dict[str, Any]:
     works = workloads(samples)
     out: dict[str, Any] = {"workloads": {}, "dealers": {}, "sources": {}}
     for name, work in works.items():
@@ -274,6 +276,15 @@ def report(cal: dict[str, Any], samples: int, cpus: Sequence[int]) -> dict[str, 
         }
         out["sources"][name]["costs"] = costs.__dict__
         out["sources"][name]["update"] = upd.__dict__
+        if 1440 in cpus:
+            from experiments.scaling_sweep import variants
+
+            out.setdefault("dealer_variants", {}).setdefault(base, []).extend(
+                variants(work, costs, upd, game)
+            )
+    from experiments.scaling_sweep import ten_thousand
+
+    out["ten_thousand"] = ten_thousand(cal, works, quick=samples == 1) if sweep else {}
     return out
 
 
@@ -369,6 +380,8 @@ def main(argv: list[str] | None = None) -> int:
         "validation": validation,
         "calibration": cal,
         "dealers": result["dealers"],
+        "dealer_variants": result.get("dealer_variants", {}),
+        "ten_thousand": result["ten_thousand"],
         "sources": result["sources"],
     }
     result["runtime_s"] = time.perf_counter() - began

@@ -241,7 +241,11 @@ def figure(result: dict[str, Any], path: Path) -> None:
         for g, style in zip(games, ("-", "--"), strict=False):
             sel = [r for r in rows if r.get("game") == g]
             tag = f" ({g})" if g else ""
-            for design, color in (("before", "tab:red"), ("after", "tab:blue")):
+            for design, color in (
+                ("before", "tab:red"),
+                ("after", "tab:blue"),
+                ("after_dealers", "tab:purple"),
+            ):
                 pts = [r for r in sel if r["design"] == design]
                 ax.plot(
                     [r["cpus"] for r in pts],
@@ -266,7 +270,7 @@ def figure(result: dict[str, Any], path: Path) -> None:
                 style,
                 color="tab:green",
                 marker="s",
-                label="after, a dealer per machine" + tag,
+                label="after, a static dealer per machine" + tag,
             )
         ax.set_xscale("log")
         ax.set_title(name)
@@ -284,12 +288,15 @@ def summary(result: dict[str, Any]) -> None:
     for name, rows in result["workloads"].items():
         deal = result["dealers"][name]
         for r in rows + deal:
-            tag = "after+dealers" if "dealers" in r else r["design"]
+            tag = "static dealers" if "dealers" in r else r["design"]
             print(
                 f"{name:12} {r.get('game') or '':10} {r['cpus']:>6} {tag:14} "
                 f"{r['seconds_per_generation']:8.3f} s  eff {r['efficiency']:.3f}  "
                 f"ideal {r['ideal_efficiency']:.3f}  overhead {r['overhead_frac']:.1%}"
             )
+    for base, sweep in result.get("ten_thousand", {}).items():
+        if isinstance(sweep, dict) and "answer" in sweep:
+            print(f"10,000 CPUs, {base}: {sweep['answer'] or 'no setting swept meets the aim'}")
     for v in result["validation"]:
         print(
             f"validation {v['actors']:>2} actors {v['nodes']} nodes: {v['measured_s']:.2f} "

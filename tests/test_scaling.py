@@ -48,6 +48,41 @@ def test_the_update_split_across_a_machine_is_shorter_than_every_replica_doing_i
     assert after["seconds_per_generation"] < before["seconds_per_generation"]
 
 
+def test_dealers_with_zero_costs_deal_as_the_ideal():
+    episodes = np.full(64, 0.5)  # 64 equal episodes on 16 actors, 4 machines: 2.0 s
+    row = scaling.simulate(Layout(16, 4, 4.0), Costs(), Update(), episodes, "after_dealers")
+    assert row["seconds_per_generation"] == pytest.approx(2.0)
+    assert row["efficiency"] == pytest.approx(row["ideal_efficiency"]) == pytest.approx(1.0)
+    after = scaling.simulate(Layout(16, 4, 4.0), Costs(), Update(), episodes, "after")
+    assert row["efficiency"] == pytest.approx(after["efficiency"])  # after's zero-cost dealing
+    # a second level holds ranges a machine cannot give back: at most an episode more here
+    two = scaling.simulate(
+        Layout(16, 4, 4.0), Costs(), Update(), episodes, "after_dealers", group=2
+    )
+    assert 2.0 - 1e-9 <= two["seconds_per_generation"] <= 2.5 + 1e-9
+
+
+def test_dealers_beat_one_driver_at_many_cpus_with_per_call_costs():
+    episodes = np.random.default_rng(1).gamma(4.0, 0.01, size=1200)
+    costs = Costs(submit_s=2e-4, get_s=4e-4, wait_per_call_s=1e-7, latency_s=1e-4)
+    costs = Costs(**{**costs.__dict__, "ref_submit_s": 3e-4, "bcast_get_s": 3e-4})
+    layout = Layout(360, 20, 18.0)
+    one = scaling.simulate(layout, costs, Update(), episodes, "after")
+    dealers = scaling.simulate(layout, costs, Update(), episodes, "after_dealers")
+    assert dealers["seconds_per_generation"] < 0.5 * one["seconds_per_generation"]
+    assert dealers["driver_cpu_s"] < one["driver_cpu_s"]
+    assert dealers["efficiency"] <= dealers["ideal_efficiency"] + 1e-9
+
+
+def test_the_ten_thousand_sweep_names_the_smallest_setting_that_meets_the_aim():
+    from experiments import scaling_sweep
+
+    ok = {"efficiency": 0.5, "ideal_efficiency": 0.5, "overhead_frac": 0.05}
+    assert scaling_sweep.meets(ok)
+    assert not scaling_sweep.meets(ok | {"overhead_frac": 0.2})
+    assert not scaling_sweep.meets(ok | {"efficiency": 0.4})
+
+
 def test_shared_cores_stretch_the_episodes():
     episodes = np.full(16, 0.1)  # 1.6 s of work on 2 cores, 8 actors
     row = scaling.simulate(
@@ -90,10 +125,10 @@ def test_report_rows_have_the_schema():
             for k in ("atari_paper", "humanoid")
         },
     }
-    out = scaling.report(cal, 1, [18])
+    out = scaling.report(cal, 1, [18], sweep=False)
     assert set(out["workloads"]) == {"atari_paper", "humanoid"}
     for rows in out["workloads"].values():
-        assert {r["design"] for r in rows} == {"before", "after"}
+        assert {r["design"] for r in rows} == {"before", "after", "after_dealers"}
         for r in rows:
             for key in (
                 "cpus",

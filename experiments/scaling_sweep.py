@@ -1,0 +1,95 @@
+"""What 10,000 CPUs need: the `after_dealers` design of the cluster model at 10,000 CPUs
+(556 machines of 18), over populations and dealer levels (a dealer per machine; and a second
+level, a dealer per GROUP machines), against the aim: efficiency >= 0.9 x ideal_efficiency
+with the driver, the broadcast and the update under 10% of a generation.
+
+A population's episodes are drawn (with replacement, seeded) from the workload's first sampled
+generation (+1% evaluations, as the workloads' own); the update's gradient is O(population x
+dim), so its measured time is scaled by population / the measured population; the put tell
+grows with the population (its fetch); the per-call costs are the measured ones."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from experiments import scaling as sc
+from experiments.scaling_model import Costs, Update
+
+CPUS = 10_000
+POPULATIONS = {
+    "atari_paper": (5_000, 10_000, 20_000, 50_000),
+    "humanoid": (10_000, 20_000, 50_000, 100_000),
+}
+QUICK = {"atari_paper": (5_000,), "humanoid": (10_000,)}
+GROUPS = (0, 24)  # 0: a dealer per machine only; 24: and one per 24 machines (24 of them)
+SOURCES = {"atari_paper": "atari_paper/Pong", "humanoid": "humanoid"}
+AIM, OVERHEAD = 0.9, 0.10
+
+
+def meets(row: dict[str, Any]) -> bool:
+    return row["efficiency"] >= AIM * row["ideal_efficiency"] and row["overhead_frac"] < OVERHEAD
+
+
+def ten_thousand(
+    cal: dict[str, Any], works: dict[str, Any], quick: bool = False, cpus: int = CPUS
+) -> dict[str, Any]:
+    """Rows per workload, population and dealer level, and the smallest setting that meets
+    the aim (by population, then levels), or None."""
+    out: dict[str, Any] = {
+        "cpus": cpus,
+        "machines": sc.layout_for(cpus).machines,
+        "aim": {"efficiency_over_ideal": AIM, "overhead_frac_under": OVERHEAD},
+    }
+    for base, name in SOURCES.items():
+        rng = np.random.default_rng(sc.SEED)
+        measured = cal["update"][base]
+        msg = cal["ray"]["broadcast"][base]
+        first = works[name]["episodes"][0]
+        pop0 = works[name]["population"]
+        rows = []
+        for pop in (QUICK if quick else POPULATIONS)[base]:
+            scale = pop / pop0
+            episodes = rng.choice(first, size=round(pop * len(first) / pop0))
+            upd = sc.model_update(measured)
+            upd = Update(upd.adam_s + (upd.full_s - upd.adam_s) * scale, upd.adam_s, upd.contention)
+            costs = sc.model_costs(cal, base, msg["bytes"] * scale, sc.LATENCY_S)
+            for group in GROUPS:
+                r = sc.simulate(sc.layout_for(cpus), costs, upd, episodes, sc.DEALERS, group=group)
+                r.update(population=pop, group=group, levels=2 if group else 1)
+                r["dealers"] = r["machines"] if "machines" in r else sc.layout_for(cpus).machines
+                if group:
+                    r["group_dealers"] = -(-sc.layout_for(cpus).machines // group)
+                r["meets_aim"] = meets(r)
+                rows.append(r)
+                print(
+                    f"[10,000] {base:12} P {pop:>7} levels {r['levels']}: eff "
+                    f"{r['efficiency']:.3f} (ideal {r['ideal_efficiency']:.3f}), overhead "
+                    f"{r['overhead_frac']:.1%}, {r['seconds_per_generation']:.2f} s",
+                    flush=True,
+                )
+        best = next((r for r in rows if r["meets_aim"]), None)
+        by_eff = next((r for r in rows if r["efficiency"] >= AIM * r["ideal_efficiency"]), None)
+        pick = ("population", "levels", "group", "efficiency", "ideal_efficiency", "overhead_frac")
+        out[base] = {
+            "rows": rows,
+            "answer": {k: best[k] for k in pick} if best else None,
+            "answer_efficiency_only": {k: by_eff[k] for k in pick} if by_eff else None,
+        }
+    return out
+
+
+def variants(work: dict[str, Any], costs: Costs, upd: Update, game: str | None) -> list:
+    """after_dealers at 1,440 CPUs (the first sample): with two ranges in flight only (the rule
+    as first drawn), asking for a range more when low (the modelled design), and with a second
+    level (a dealer per 9 machines above the machines' dealers)."""
+    rows = []
+    for label, kw in (
+        ("two ranges in flight only", {"feed": 0.0}),
+        ("and asks when low (after_dealers)", {}),
+        ("and a dealer per 9 machines", {"group": 9}),
+    ):
+        r = sc.simulate(sc.layout_for(1440), costs, upd, work["episodes"][0], sc.DEALERS, **kw)
+        rows.append(r | {"variant": label, "game": game} | kw)
+    return rows
