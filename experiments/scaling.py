@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from es_atari.core.threads import THREAD_ENV
 from experiments.scaling_calibrate import calibrate
 from experiments.scaling_dealers import DealerGeneration
 from experiments.scaling_model import Costs, Generation, Layout, Update, lpt_makespan
@@ -321,9 +322,7 @@ def reexec_isolated(argv: list[str]) -> None:
     env = {
         **os.environ,
         ISOLATED_MARK: "1",
-        "OMP_NUM_THREADS": "1",
-        "MKL_NUM_THREADS": "1",
-        "OPENBLAS_NUM_THREADS": "1",
+        **dict.fromkeys(THREAD_ENV, "1"),
         "PYTHONPATH": str(ROOT),
     }
     command = [*WRAPPER, sys.executable, "-m", "experiments.scaling", *argv]
