@@ -22,7 +22,7 @@ import itertools
 from collections import deque
 from collections.abc import Callable, Sequence
 
-from experiments.scaling_model import Costs, Generation, Layout, Serial, Update
+from experiments.scaling_model import Costs, Generation, Layout, Serial, Update, timings
 
 DIVISOR = 2  # a range is at most remaining // (DIVISOR x dealers below)
 IN_FLIGHT = 2  # ranges (chunks, for actors) in flight per child
@@ -188,12 +188,7 @@ class DealerGeneration(Generation):
         self.root.give(list(range(len(self.episodes))), mapped)
         self.sim.run()
         return {
-            "seconds_per_generation": self.marks["tell"],
-            "map_s": self.marks["map"],
-            "tell_s": self.marks["tell"] - self.marks["map"],
-            "update_s": self.update_s,
-            "driver_cpu_s": self.driver.cpu_s,
-            "driver_map_busy": self.marks["driver_map_cpu"] / max(1e-12, self.marks["map"]),
+            **timings(self.marks, self.update_s, self.driver.cpu_s),
             "driver_ranges": self.root.ranges_dealt,
             "dealer_cpu_s_max": max(n.server.cpu_s for n in self.nodes[1:]),
         }

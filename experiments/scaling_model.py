@@ -378,22 +378,23 @@ class Generation:
         else:
             self._map(self.driver, everyone, list(range(len(self.episodes))), mapped)
         self.sim.run()
-        return {
-            "seconds_per_generation": self.marks["tell"],
-            "map_s": self.marks["map"],
-            "tell_s": self.marks["tell"] - self.marks["map"],
-            "update_s": self.update_s,
-            "driver_cpu_s": self.driver.cpu_s,
-            "driver_map_busy": self.marks["driver_map_cpu"] / max(1e-12, self.marks["map"]),
-        }
+        return timings(self.marks, self.update_s, self.driver.cpu_s)
 
 
 def lpt_makespan(episodes: Sequence[float], cpus: int) -> float:
     """The ideal schedule's length: episodes longest first, each to the least loaded CPU."""
-    loads = [0.0] * min(cpus, len(episodes))
-    if not loads:
-        return 0.0
-    heapq.heapify(loads)
+    loads = [0.0] * max(1, min(cpus, len(episodes)))  # all 0: a heap already
     for e in sorted(episodes, reverse=True):
         heapq.heapreplace(loads, loads[0] + e)
     return max(loads)
+
+
+def timings(marks: dict[str, float], update_s: float, driver_cpu_s: float) -> dict[str, float]:
+    return {  # a simulated generation's row: its end, the map's and the tell's, the driver's CPU
+        "seconds_per_generation": marks["tell"],
+        "map_s": marks["map"],
+        "tell_s": marks["tell"] - marks["map"],
+        "update_s": update_s,
+        "driver_cpu_s": driver_cpu_s,
+        "driver_map_busy": marks["driver_map_cpu"] / max(1e-12, marks["map"]),
+    }
