@@ -181,7 +181,9 @@ def _slow_replacement(backend, slow: Path, report: dict) -> None:
         want[20] = (tasks[20], 6)
         report["slow_map_same"] = got == want
         report["failures_after_slow"] = backend.failures()
-        report["results_while_starting"] = sum(0 < t - lost[0] < 7.5 for t, _ in results) if lost else 0
+        report["results_while_starting"] = (
+            sum(0 < t - lost[0] < 7.5 for t, _ in results) if lost else 0
+        )
         report["after_slow"] = backend.broadcast("add", 0)
     finally:
         RayBackend._lose, RayBackend._result = lose, result  # type: ignore[method-assign]
