@@ -168,3 +168,16 @@ def test_a_bad_argument_is_one_line(args, needle):
     assert needle in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_the_humanoid_projection_covers_the_committed_run(tmp_path, monkeypatch):
+    from experiments import humanoid_projection
+
+    monkeypatch.setattr(humanoid_projection, "CPUS", (18, 144))
+    assert humanoid_projection.main(["--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "humanoid_projection.json").read_text())
+    # no schedule beats the work itself: the run's steps at the per-core rate, over 18 CPUs
+    work_s = data["timesteps"] / humanoid_projection.HUMANOID_STEPS_PER_S
+    assert data["projected_minutes_on_18_cpus"] * 60 >= work_s / 18
+    assert set(data) >= {"text", "projected_minutes_on_18_cpus", "projected_minutes_on_144_cpus"}
+    assert (tmp_path / "humanoid_projection.png").stat().st_size > 0
