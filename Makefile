@@ -72,6 +72,7 @@ test: install
 lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy es_atari
 
 format: install
 	$(VENV)/bin/ruff format .

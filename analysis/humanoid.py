@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.reference import read_csv
-from analysis.runs import PIPELINE_BUDGETS, Run
+from analysis.runs import Run, is_pipeline_budget
 from es_atari.core.names import task_key
 
 MUJOCO = "mujoco"
@@ -48,7 +48,7 @@ def humanoid_runs(runs: list[Run]) -> list[Run]:
 
 def counted(runs: list[Run]) -> list[Run]:
     """The learning runs: pipeline budgets (mujoco_smoke) left out."""
-    return [r for r in runs if r.budget not in PIPELINE_BUDGETS]
+    return [r for r in runs if not is_pipeline_budget(r.budget)]
 
 
 @cache

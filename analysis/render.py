@@ -33,6 +33,7 @@ def page(report: Report) -> str:
         *_learning_curves(report),
         *report.table1_md,
         *report.humanoid_md,
+        *report.other_kinds_md,
         *_protocol(report),
         *_sources(report),
     ]
@@ -48,11 +49,12 @@ def _head(r: Report) -> list[str]:
         "Table 2",
         *(["Table 1"] if r.table1_md else []),
         *(["Humanoid"] if r.humanoid_md else []),
+        *(["other kinds"] if r.other_kinds_md else []),
     ]
     md = [f"# es-atari report: {', '.join(parts)} and learning curves\n"]
     md.append(
         f"Generated {time.strftime('%Y-%m-%d %H:%M')} by `{r.command}` from "
-        f"{len(r.runs) + len(r.mujoco)} run "
+        f"{len(r.runs) + len(r.mujoco) + len(r.others)} run "
         "directories. Regenerate it at any time with the same command; it reads run "
         "directories only.\n"
     )
@@ -72,10 +74,13 @@ def _head(r: Report) -> list[str]:
 
 def _runs(r: Report) -> list[str]:
     md = ["## Runs\n"]
-    below = " and ".join(
-        s for s, md in (("Table 1", r.table1_md), ("the Humanoid section", r.humanoid_md)) if md
+    sections = (
+        ("Table 1", r.table1_md),
+        ("the Humanoid section", r.humanoid_md),
+        ("Other kinds", r.other_kinds_md),
     )
-    none = f"No Atari runs; the MuJoCo runs are in {below} below" if r.mujoco else "No runs found"
+    below = " and ".join(s for s, md in sections if md)
+    none = f"No Atari runs; the other runs are in {below} below" if below else "No runs found"
     md.append(_md(r.runs_table) if len(r.runs_table) else f"{none}.\n")
     md.append(
         f"States: {', '.join(f'{k}: {v}' for k, v in r.states.items()) or 'none'}. "

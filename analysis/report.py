@@ -20,6 +20,7 @@ from analysis import (
     curves,
     humanoid,
     humanoid_report,
+    other_kinds,
     render,
     table1_report,
     tables,
@@ -38,6 +39,7 @@ FIGURE_PREFIXES = (
     "profile_",
     "table1_",
     humanoid_report.FIGURE_PREFIX,
+    other_kinds.FIGURE_PREFIX,
 )
 
 
@@ -50,6 +52,7 @@ class Figures:
     aggregates: dict[str, list[Path]] = field(default_factory=dict)  # per budget
     table1: list[Path] = field(default_factory=list)
     humanoid: list[Path] = field(default_factory=list)
+    other_kinds: list[Path] = field(default_factory=list)
 
     def all(self) -> set[Path]:
         return {
@@ -57,6 +60,7 @@ class Figures:
             *self.compared,
             *self.table1,
             *self.humanoid,
+            *self.other_kinds,
             *(p for ps in self.aggregates.values() for p in ps),
         }
 
@@ -68,6 +72,7 @@ class Report:
     command: str
     runs: list[Run]  # the Atari runs
     mujoco: list[Run]
+    others: list[Run]  # runs of every other kind (analysis/other_kinds.py)
     table: pd.DataFrame  # tables.table2
     budgets: list[str]
     runs_table: pd.DataFrame
@@ -89,6 +94,8 @@ class Report:
     table1_numbers: dict = field(default_factory=dict)
     humanoid_md: list[str] = field(default_factory=list)  # the Humanoid section, when any
     humanoid_numbers: dict = field(default_factory=dict)
+    other_kinds_md: list[str] = field(default_factory=list)  # the Other kinds section, when any
+    other_kinds_numbers: dict = field(default_factory=dict)
     figures: Figures = field(default_factory=Figures)
 
     def summary(self) -> dict[str, Any]:
@@ -101,21 +108,24 @@ class Report:
             "above_random": self.above_summary.to_dict("records"),
             "ours_aggregate": self.aggregate,
             "pipeline_checks": self.checks.to_dict("records"),
-            "runs": len(self.runs) + len(self.mujoco),
+            "runs": len(self.runs) + len(self.mujoco) + len(self.others),
             **(
                 {"table1": table1_report.summary_records(self.table1_numbers)}
                 if self.table1_md
                 else {}
             ),
             **({"humanoid": self.humanoid_numbers} if self.humanoid_numbers else {}),
+            **({"other_kinds": self.other_kinds_numbers} if self.other_kinds_numbers else {}),
         }
 
 
 def compute(runs: list[Run], out: Path, command: str, reps: int = 2000) -> Report:
     """Every table and number of the report, for the Atari runs among `runs` (the MuJoCo runs
-    are set aside for Table 1's section); run paths are given relative to `out`."""
+    are set aside for Table 1's section, those of other kinds for theirs); run paths are given
+    relative to `out`."""
     mujoco = table1_report.mujoco_runs(runs)
-    runs = [run for run in runs if run not in mujoco]
+    others = other_kinds.other_runs(runs)
+    runs = [run for run in runs if run not in mujoco and run not in others]
     table = tables.table2(runs)
     budgets = tables.budgets_of(table)
     runs_df = runs_table(runs, out)
@@ -126,6 +136,7 @@ def compute(runs: list[Run], out: Path, command: str, reps: int = 2000) -> Repor
         command=command,
         runs=runs,
         mujoco=mujoco,
+        others=others,
         table=table,
         budgets=budgets,
         runs_table=runs_df,
@@ -196,10 +207,14 @@ def write_report(
     report.humanoid_md, humanoid_figures, report.humanoid_numbers = humanoid_report.write_section(
         report.mujoco, out, ars_logs=ars_logs
     )
+    report.other_kinds_md, other_figures, report.other_kinds_numbers = other_kinds.write_section(
+        report.others, out
+    )
     write_tables(report, out)
     figures = out / "figures"
     report.figures = draw_figures(report, figures, reps, table1_figures)
     report.figures.humanoid = humanoid_figures
+    report.figures.other_kinds = other_figures
     _remove_stale_figures(figures, report.figures.all())
     summary = json.dumps(report.summary(), indent=2, default=str)
     (out / "summary.json").write_text(summary + "\n")

@@ -17,9 +17,14 @@ from es_atari.core.runlog import CONFIG_DIR, EVAL_FILE, PROGRESS_FILE, RUN_FILE,
 CONFIG_FILE = "config.yaml"
 STALE_AFTER_S = 3600.0  # a "running" run silent for longer is shown as stale
 # Budgets that exist to show the pipeline works (es_atari/conf/budget/smoke.yaml: 3 generations,
-# a shortened evaluation; es_atari/conf/budget/mujoco_smoke.yaml): their runs are never results,
-# whatever their eval.json says.
-PIPELINE_BUDGETS = frozenset({"smoke", "mujoco_smoke"})
+# a shortened evaluation; a kind's own is <kind>_smoke, as mujoco_smoke.yaml): their runs are
+# never results, whatever their eval.json says.
+PIPELINE_BUDGET = "smoke"
+
+
+def is_pipeline_budget(budget: str) -> bool:
+    return budget == PIPELINE_BUDGET or budget.endswith(f"_{PIPELINE_BUDGET}")
+
 
 # What a run counts as in the report (Run.role).
 RESULT = "result"  # a Table 2 evaluation (eval.json, protocol.table2): counted everywhere
@@ -72,7 +77,7 @@ class Run:
 
     def role_and_reason(self) -> tuple[str, str]:
         """RESULT, PROVISIONAL or PIPELINE, and why, in words for the report."""
-        if self.budget in PIPELINE_BUDGETS:
+        if is_pipeline_budget(self.budget):
             return PIPELINE, f"{self.budget} budget: a pipeline check, not a learning run"
         if self.evaluation is not None:
             if self.table2_protocol:

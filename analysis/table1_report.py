@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import table1
-from analysis.runs import PIPELINE_BUDGETS, Run
+from analysis.runs import Run, is_pipeline_budget
 
 MUJOCO = "mujoco"
 FIGURE_PREFIX = "table1_"
@@ -124,7 +124,7 @@ def write_section(runs: list[Run], out: Path) -> tuple[list[str], list[Path], di
     )
     written: list[Path] = []
     numbers: dict[str, list[dict]] = {}
-    counted = [r for r in runs if r.budget not in PIPELINE_BUDGETS]
+    counted = [r for r in runs if not is_pipeline_budget(r.budget)]
     for budget in sorted({r.budget for r in counted}):
         tasks = _by_task([r for r in counted if r.budget == budget])
         curves, seed_curves = {}, {}
@@ -156,7 +156,7 @@ def write_section(runs: list[Run], out: Path) -> tuple[list[str], list[Path], di
             f"[CSV](table1_{budget}.csv).\n"
         )
         numbers[budget] = table.to_dict("records")
-    checks = [r for r in runs if r.budget in PIPELINE_BUDGETS]
+    checks = [r for r in runs if is_pipeline_budget(r.budget)]
     if counted:
         md += ["MuJoCo runs behind this section:\n", _runs_md(counted, out)]
     else:

@@ -41,7 +41,7 @@ def _hydra_files() -> dict[str, str]:
 
 
 # The modes of the jobs main() ran in this process (Hydra clears its config after each job).
-_MODES: set[RunMode] = set()
+_MODES: set[RunMode | None] = set()  # HydraConfig's mode is Optional
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
@@ -292,7 +292,7 @@ def _precheck(argv: list[str]) -> None:
             parts += [ln for ln in lines[:cut] if ln not in parts]
         env = next((a.partition("=")[2] for a in argv if a.startswith("env=")), None)
         if env in kinds.names() and env != kinds.DEFAULT[0]:  # the other groups must follow
-            parts.append(f"a {env} run needs {kinds.get(env).groups}")
+            parts.append(f"a {env} run is chosen by {kinds.choice(kinds.get(env))}")
         print(f"error: {'; '.join(parts).replace(':;', ':')}", file=sys.stderr)
         sys.exit(2)
 

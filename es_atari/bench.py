@@ -36,7 +36,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import pandas as pd
@@ -45,6 +45,9 @@ from es_atari.bench_update import measure_machine_update, measure_update
 from es_atari.core import runlog
 from es_atari.core.config import Config, compose, hydra_value, to_config
 from es_atari.core.procmem import TreeSampler
+
+if TYPE_CHECKING:
+    from es_atari.atari.games import Game
 
 # The paper's throughput (Salimans et al. 2017, §4.2): 1 billion frames of one Atari game in
 # about one hour on 720 CPUs.
@@ -118,7 +121,8 @@ def measure_policy(config: Config, ale_id: str, steps: int) -> dict[str, float]:
     noise = rng.standard_normal(policy.num_params).astype(np.float32)
     theta = policy.init_theta(0) + np.float32(config.es.sigma) * noise
     frozen = freeze(policy, theta, config)  # compiles (or loads) the numba kernels
-    obs, trajectory = env.reset(3), []
+    obs = env.reset(3)
+    trajectory: list[np.ndarray] = []
     while len(trajectory) < steps:
         obs, _, done = env.step(frozen.act(obs))  # the policy's own play, as in training
         trajectory.append(obs.copy())
@@ -228,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     base = ("budget=local", "seed=0", f"game={hydra_value(args.game)}", *args.overrides)
     try:
         config = to_config(compose(base))
-        game = validate(config)
+        game = cast("Game", validate(config))  # an Atari game: this benchmark's only kind
         # the `paper` budget as configured: the user's overrides are for the training runs
         paper = to_config(compose(["budget=paper", "seed=0", f"game={hydra_value(args.game)}"]))
     except (ConfigError, HydraException, OmegaConfBaseException) as e:
@@ -258,9 +262,10 @@ def main(argv: list[str] | None = None) -> int:
     say(f"update at the paper's population ({paper_population:,} episodes) ...")
     paper_noise = paper.es.noise
     ensure_table(paper_noise.cache_dir, paper_noise.size, paper_noise.seed)
-    update = measure_update(paper, policy["n_params"], paper_population, reps=3)
+    n_params = int(policy["n_params"])  # an int, among the policy's float timings
+    update = measure_update(paper, n_params, paper_population, reps=3)
     say(f"the same update on {workers} workers: each all of it (before), split (after) ...")
-    machine = measure_machine_update(paper, policy["n_params"], paper_population, workers, reps=3)
+    machine = measure_machine_update(paper, n_params, paper_population, workers, reps=3)
 
     t1, tn = training[1], training[workers]
     c1, cn = ceiling["frames_per_s_1"], ceiling[f"frames_per_s_{workers}"]

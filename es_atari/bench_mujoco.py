@@ -73,6 +73,7 @@ def bare_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> float:
     clock = time.perf_counter
     rng = np.random.default_rng(seed)
     env = gym.make(task(name).env_id)
+    assert isinstance(env.action_space, gym.spaces.Box)  # every task's actions are a box
     low, high = env.action_space.low, env.action_space.high
     env.reset(seed=seed)
     n, busy, start = 0, 0.0, clock()
@@ -98,8 +99,8 @@ def measure_step_rate(name: str, seconds: float = 2.0, seed: int = 0) -> StepRat
     than a trained policy's 1000-step episodes would give. ``rollout_cpu`` divides by the
     process's CPU time instead of wall time, which other processes on the machine affect less.
     """
+    from es_atari.blocks.obstat import ObStat
     from es_atari.mujoco.env import run_episode, task_env, task_policy
-    from es_atari.mujoco.obstat import ObStat
 
     clock = time.perf_counter
     t = task(name)

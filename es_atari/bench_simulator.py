@@ -17,7 +17,7 @@ from es_atari.core import runlog
 from es_atari.mujoco.tasks import task
 
 if TYPE_CHECKING:
-    from es_atari.mujoco.obstat import ObNorm
+    from es_atari.blocks.obstat import ObNorm
 
 
 @dataclass(frozen=True)
@@ -98,17 +98,20 @@ def simulator_rates(
     a fresh linear policy's episodes cost more per ``mj_step`` than random actions' do."""
     import gymnasium as gym
     import mujoco
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv as GymMujocoEnv
 
+    from es_atari.blocks.mlp import MLP
+    from es_atari.blocks.obstat import ObStat
     from es_atari.mujoco.env import MujocoEnv
-    from es_atari.mujoco.obstat import ObStat
-    from es_atari.mujoco.policy import MLP
 
     clock = time.perf_counter
     env_id = task(name).env_id
     ref = gym.make(env_id, disable_env_checker=True)
     cap = ref.spec.max_episode_steps if ref.spec is not None else 1000
+    assert cap is not None, f"{env_id} has a step cap"  # every task's is 1000
     ref = ref.unwrapped
     floor = gym.make(env_id, disable_env_checker=True).unwrapped
+    assert isinstance(floor, GymMujocoEnv) and isinstance(ref.action_space, gym.spaces.Box)
     model, data, frame_skip = floor.model, floor.data, int(floor.frame_skip)
     ours = MujocoEnv(env_id)
     rng = np.random.default_rng(seed)

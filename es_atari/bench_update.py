@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from es_atari.core import strategy
-from es_atari.core.config import Config, es_params
+from es_atari.core.config import Config, PlayConfig, es_params
 from es_atari.core.noise import NoiseTable
 from es_atari.core.replica import ReplicaCore
 
@@ -36,7 +36,7 @@ class UpdateReplica(ReplicaCore):
     def __init__(self, config: Config, n_params: int, population: int, run_dir: str) -> None:
         self.env = _NoEnv()
         theta = np.random.default_rng(0).standard_normal(n_params).astype(np.float32) * 0.05
-        self.start_es(config, theta, None, n_params, run_dir)
+        self.start_es(PlayConfig.of(config), theta, None, n_params, run_dir)
         self.params = replace(self.params, population=population)
 
     def tell_alone(

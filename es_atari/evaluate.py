@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{report['game']} ({what}): mean {report['mean']:.1f} +- {report['std']:.1f} over "
         f"{len(report['scores'])} episodes ({report['frames']:,} "
-        f"{'timesteps' if 'env_id' in report else 'frames'}) -> {report['path']}"
+        f"{report['unit']}) -> {report['path']}"
     )
     return 0
 

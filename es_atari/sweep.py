@@ -26,6 +26,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypedDict
 
 # Hydra's own compose, not config.compose: jobs() composes every job inside one
 # initialize_config_dir, which is what keeps a 150-job sweep's listing fast.
@@ -50,6 +51,17 @@ class Job:
     run_dir: Path
     budget: Budget = field(default_factory=lambda: Budget(0))
     at_once: int = 1  # jobs the sweep's launcher runs side by side (joblib's n_jobs)
+
+
+class JobState(TypedDict):
+    """What `status` shows of one job (job_state)."""
+
+    state: str
+    frames: int
+    score: float | None
+    score_from: str
+    generations: int
+    wall_s: float
 
 
 class SweepDirError(ValueError):
@@ -95,8 +107,8 @@ def jobs(overrides: list[str], root: Path | None = None) -> list[Job]:
             if parsed.is_sweep_override() or parsed.key_or_group in params:
                 varying.append(text)
         fixed = [o for o in overrides if o not in varying]
-        parsed = parser.parse_overrides([f"{k}={v}" for k, v in params.items()] + varying)
-        batches = BasicSweeper.split_arguments(parsed, max_batch_size=None)
+        swept = parser.parse_overrides([f"{k}={v}" for k, v in params.items()] + varying)
+        batches = BasicSweeper.split_arguments(swept, max_batch_size=None)
         shared: dict[tuple[str, ...], DictConfig | None] = {}  # group choices -> their tree
         out = []
         for job in (j for batch in batches for j in batch):
@@ -132,7 +144,8 @@ def _job_config(
     first such job is composed in full as well and compared, so a sweep whose directories read
     more than the tree (hydra's job.override_dirname) composes every job."""
     parser = override_parser()
-    groups, values = [], []
+    groups: list[tuple[str, Override]] = []
+    values: list[tuple[str, Override]] = []
     for text in job:
         o = parser.parse_override(text)
         plain = (
@@ -162,7 +175,7 @@ def _updated(base: DictConfig, values: list[tuple[str, Override]]) -> DictConfig
     return cfg
 
 
-def job_state(run_dir: Path) -> dict[str, object]:
+def job_state(run_dir: Path) -> JobState:
     status_path = run_dir / runlog.STATUS_FILE
     if not status_path.exists():
         return {
@@ -205,7 +218,7 @@ def job_state(run_dir: Path) -> dict[str, object]:
     }
 
 
-def time_left(found: list[Job], states: list[dict[str, object]]) -> tuple[float, int]:
+def time_left(found: list[Job], states: list[JobState]) -> tuple[float, int]:
     """Seconds of training the jobs not done yet need at the measured rates (each job's own,
     or the sweep's mean for a job not measured yet), and how many jobs that is."""
     measured = [(j, s) for j, s in zip(found, states, strict=True) if float(s["wall_s"]) > 0]

@@ -76,7 +76,7 @@ def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int
     from es_atari.atari.games import resolve_game
     from es_atari.atari.replica import Replica, ReplicaSpec, make_policy
     from es_atari.core.backends import make_backend
-    from es_atari.core.config import load_run_config
+    from es_atari.core.config import PlayConfig, load_run_config
 
     if not (run_dir / runlog.CONFIG_DIR / "config.yaml").exists():
         raise PairNoiseError(f"{run_dir} is not a run directory (no .hydra/config.yaml)")
@@ -97,7 +97,7 @@ def measure(run_dir: Path, npz: Path | None, pairs: int, seed: int, workers: int
     rng = np.random.default_rng(seed)
     indices = rng.integers(0, config.es.noise.size - dim + 1, size=pairs)
     jobs = jobs_for(indices, rng, noop_max, step_cap, generation)
-    spec = ReplicaSpec(config, game.ale_id, str(run_dir), str(npz))
+    spec = ReplicaSpec(PlayConfig.of(config), game.ale_id, str(run_dir), str(npz))
     start = time.perf_counter()
     backend = make_backend(
         "serial" if workers == 1 else "pool", functools.partial(Replica, spec), workers

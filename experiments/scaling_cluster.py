@@ -37,7 +37,7 @@ def simulate(
     `dealers` with `after`: a dealer per machine with a static equal share."""
     if design == DEALERS:
         model: Generation = DealerGeneration(
-            layout, costs, update, episodes, chunk_divisor(), **tree
+            layout, costs, update, episodes, chunks=chunk_divisor(), **tree
         )
     else:
         model = Generation(layout, costs, update, episodes, design, dealers, chunk_divisor())

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import itertools
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
+from typing import Any
 
-from experiments.scaling_model import Costs, Generation, Layout, Serial, Update, timings
+from experiments.scaling_model import Generation, Serial, timings
 
 DIVISOR = 2  # a range is at most remaining // (DIVISOR x dealers below)
 IN_FLIGHT = 2  # ranges (chunks, for actors) in flight per child
@@ -147,16 +148,14 @@ class DealerGeneration(Generation):
 
     def __init__(
         self,
-        layout: Layout,
-        costs: Costs,
-        update: Update,
-        episodes: Sequence[float],
+        *workload: Any,
         chunks: int = 2,
         group: int = 0,
         floor: float = 0.0,
         feed: float = FEED,
     ) -> None:
-        super().__init__(layout, costs, update, episodes, "after", chunks=chunks)
+        """`workload`: Generation's layout, costs, update and episodes."""
+        super().__init__(*workload, "after", chunks=chunks)
         self.feed = feed  # a dealer with under feed x its actors' tasks undealt asks for more
         self.floor = floor  # a dealer's range is at least floor x the actors below it
         machines = [

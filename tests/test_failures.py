@@ -81,14 +81,32 @@ def test_a_silent_worker_is_killed_at_the_deadline_not_waited_for():
         backend.close()
 
 
-def test_the_deadline_follows_the_slowest_answer():
-    deadline = Deadline(factor=10, minimum=60, first=600)
-    assert deadline.seconds() == 600  # nothing timed yet
+def test_a_workers_first_task_may_take_its_warm_up_too():
+    """An evaluation's first episode renders the video: far longer than the episodes the other
+    worker answers meanwhile. A worker's first task has the first deadline, so it is not
+    killed as hung by a deadline that the others' short answers set."""
+    deadline = Deadline(factor=2, minimum=0.5, first=60)
+    backend = make_backend("pool", functools.partial(Sleeper, "w"), 2, deadline=deadline)
+    try:
+        results = backend.map([4.0] + [0.05] * 12)  # 5 x 0.05 s: 0.5 s, well under 4 s
+        assert [r[1] for r in results] == [4.0] + [0.05] * 12
+        assert backend._recovery.failures == 0
+    finally:
+        backend.close()
+
+
+def test_the_deadline_is_a_few_median_answers_of_its_phase():
+    deadline = Deadline(factor=5, minimum=60, first=600)
+    assert deadline.seconds() == 600 and not deadline.known()  # nothing timed yet
     deadline.timed(2.0)
-    assert deadline.seconds() == 60  # 10 x 2 s, at least 60
-    deadline.timed(30.0)
-    assert deadline.seconds() == 300
-    assert Deadline(fixed=5.0, first=600).seconds() == 5.0
+    assert deadline.seconds() == 60  # 5 x 2 s, at least 60
+    for seconds in (30.0, 20.0):
+        deadline.timed(seconds)
+    assert deadline.seconds() == 100  # 5 x the median, 20 s: one slow answer does not rule
+    deadline.timed(1000.0, "tell")  # each phase its own
+    assert deadline.seconds("tell") == 5000 and deadline.seconds() == 100
+    assert deadline.seconds("save_checkpoint") == 600  # none timed: the first
+    assert Deadline(fixed=5.0, first=600).seconds("tell") == 5.0
 
 
 @pytest.mark.parametrize("backend", ["pool", "ray"])

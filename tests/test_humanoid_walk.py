@@ -7,14 +7,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from es_atari.blocks.normalised import NormalisedSpec
+from es_atari.blocks.obstat import ObStat
 from es_atari.core import runlog, strategy
-from es_atari.core.config import ConfigError, to_config
+from es_atari.core.config import ConfigError, PlayConfig, to_config
 from es_atari.core.loop import train
 from es_atari.core.replica import EVAL_MEMBER
 from es_atari.core.validation import validate
 from es_atari.mujoco import files as mujoco_files
-from es_atari.mujoco.obstat import ObStat
-from es_atari.mujoco.replica import MujocoReplica, MujocoSpec, MujocoTask
+from es_atari.mujoco.replica import MujocoReplica, MujocoTask
 
 from .conftest import make_config
 from .test_strategy import ArrayNoise, params
@@ -125,7 +126,7 @@ def test_the_survival_bonus_is_subtracted_from_training_rollouts_only(tmp_path):
     def episodes(shift: float):
         config = to_config(make_config(*WALK, f"es.reward_shift={shift}"))
         norm = ObStat.initial(348).normalization()
-        replica = MujocoReplica(MujocoSpec(config, str(tmp_path), norm))
+        replica = MujocoReplica(NormalisedSpec(PlayConfig.of(config), str(tmp_path), norm))
         try:
             tasks = [MujocoTask(0, 0, 17, 40), MujocoTask(0, 1, 17, 40), MujocoTask(0, -1, -1, 40)]
             assert tasks[2].member == EVAL_MEMBER
@@ -167,11 +168,11 @@ def test_target_return_stops_after_the_first_generation_that_reaches_it(tmp_path
     assert len(pd.read_csv(run_dir / runlog.PROGRESS_FILE)) == 1
 
 
-# --- every rollout's statistics, exact and fast (es_atari/mujoco/obstat.py) ---------------------
+# --- every rollout's statistics, exact and fast (es_atari/blocks/obstat.py) ---------------------
 
 
 def test_fast_statistics_equal_one_python_integer_per_entry():
-    from es_atari.mujoco.obstat import SUM_SHIFT, _fixed, _fixed_square
+    from es_atari.blocks.obstat import SUM_SHIFT, _fixed, _fixed_square
 
     rng = np.random.default_rng(0)
     extremes = [0.0, -0.0, 5e-324, -5e-324, 1e-310, 1.7e308, -1.7e308, 2.2250738585072014e-308]

@@ -91,6 +91,15 @@ def test_a_kind_imports_no_other_kind(kind):
     assert {p: names for p, names in bad.items() if names} == {}
 
 
+@pytest.mark.parametrize(
+    "path", sorted((PACKAGE / "blocks").rglob("*.py")), ids=lambda p: str(p.relative_to(ROOT))
+)
+def test_a_building_block_imports_no_kind(path):
+    """es_atari/blocks/ is what any kind may import: it may itself import the core, as a kind
+    does, but no kind (the kinds would then depend on each other through it)."""
+    assert offending(path, NOT_FOR_CORE) == []
+
+
 def test_every_module_is_short_enough_to_read():
     long = {
         str(p.relative_to(ROOT)): n

@@ -8,8 +8,8 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
-from es_atari.mujoco.obstat import ObNorm, ObStat, merge
-from es_atari.mujoco.policy import MLP, MLPSpec, bin_values, layout, num_params, parse_ac_bins
+from es_atari.blocks.mlp import MLP, MLPSpec, bin_values, layout, num_params, parse_ac_bins
+from es_atari.blocks.obstat import ObNorm, ObStat, merge
 
 # --- action bins -------------------------------------------------------------------------------
 
@@ -316,3 +316,16 @@ def test_the_mujoco_benchmark_refuses_an_unknown_task_in_one_line(tmp_path):
         "InvertedDoublePendulum, InvertedPendulum, Swimmer, Walker2d"
     )
     assert not (tmp_path / "b.json").exists()
+
+
+def test_the_task_table_holds_every_tasks_sizes_and_bounds():
+    """The driver sizes theta, the statistics and run.json from es_atari/mujoco/tasks.py alone;
+    the table must be what gymnasium's -v5 envs say."""
+    from es_atari.mujoco.env import MujocoEnv
+    from es_atari.mujoco.tasks import TASKS
+
+    for t in TASKS.values():
+        with MujocoEnv(t.env_id) as env:
+            sizes = (env.ob_dim, env.ac_dim, env.max_episode_steps)
+            assert (t.ob_dim, t.ac_dim, t.max_episode_steps) == sizes, t.name
+            assert np.array_equal(t.ac_low, env.ac_low) and np.array_equal(t.ac_high, env.ac_high)

@@ -12,9 +12,9 @@ import pytest
 gym = pytest.importorskip("gymnasium")
 pytest.importorskip("mujoco")
 
+from es_atari.blocks.obstat import ObNorm, ObStat  # noqa: E402
 from es_atari.mujoco.env import MujocoEnv, run_episode, task_policy  # noqa: E402
 from es_atari.mujoco.fast import HumanoidV5Step, _numpy_agrees  # noqa: E402
-from es_atari.mujoco.obstat import ObNorm, ObStat  # noqa: E402
 
 COMMITTED = Path(__file__).resolve().parents[1] / "runs/results/humanoid/Humanoid/seed=0"
 
@@ -185,11 +185,11 @@ def test_sum_of_squares_is_numpys_sum_bit_for_bit() -> None:
 
 
 def test_packed_statistics_pickle_small_and_merge_exactly() -> None:
-    """A rollout's increment travels packed (es_atari/mujoco/obstat.py) and ``merge`` adds the
+    """A rollout's increment travels packed (es_atari/blocks/obstat.py) and ``merge`` adds the
     packed ones at once: the same integers as adding them one by one, or as one accumulator."""
     import pickle
 
-    from es_atari.mujoco.obstat import merge
+    from es_atari.blocks.obstat import merge
 
     rng = np.random.default_rng(2)
     arrays = []
@@ -219,7 +219,7 @@ def test_packed_statistics_pickle_small_and_merge_exactly() -> None:
 def test_the_float64_action_is_the_float32_forward_widened() -> None:
     """``Forward.float64`` (a linear policy's fused call, what run_episode takes) against the
     float32 forward cast to float64, for linear, hidden-layer and binned policies."""
-    from es_atari.mujoco.policy import MLP
+    from es_atari.blocks.mlp import MLP
 
     rng = np.random.default_rng(5)
     for ob_dim, ac_dim, hidden, bins in ((348, 17, (), None), (11, 3, (8,), None), (5, 2, (), 10)):

@@ -11,13 +11,14 @@ import pandas as pd
 import pytest
 from omegaconf import OmegaConf
 
+from es_atari.blocks.obstat import ObStat
 from es_atari.core import checkpoint, runlog
 from es_atari.core.config import ConfigError, to_config
+from es_atari.core.generation import Ask
 from es_atari.core.loop import train
 from es_atari.core.validation import validate
 from es_atari.mujoco import files as mujoco_files
 from es_atari.mujoco.kind import MUJOCO as MUJOCO_KIND
-from es_atari.mujoco.obstat import ObStat
 from es_atari.mujoco.replica import EVAL_MEMBER, Episode, MujocoResult
 
 from .conftest import make_config, python_m
@@ -153,7 +154,7 @@ def test_batch_grows_by_whole_waves_until_both_minimums_and_merges_in_task_order
     )
     backend = FakeBackend()
     prior = ObStat.zeros(2)
-    done = play(config, backend, 0, np.arange(200), 1000, {"obstat": prior.to_dict()})
+    done = play(config, backend, Ask(0, np.arange(200), 1000, {"obstat": prior.to_dict()}))
     # wave lengths 10..13 (46 steps), 14..17 (62): 108 >= 100 steps and 8 >= 6 episodes
     assert [len(c) for c in backend.calls] == [4 + 2, 4]  # evaluation rides with wave one
     assert [t.member for t in backend.calls[0]] == [0, 1, 2, 3, EVAL_MEMBER, EVAL_MEMBER]
@@ -172,7 +173,7 @@ def test_batch_stops_at_the_population_cap():
     config = to_config(make_config(*SMOKE, "es.wave_episodes=4", "es.timesteps_per_batch=10000"))
     backend = FakeBackend()
     kind_state = {"obstat": ObStat.zeros(2).to_dict()}
-    done = play(config, backend, 0, np.arange(3), 1000, kind_state)  # 3 pairs drawn
+    done = play(config, backend, Ask(0, np.arange(3), 1000, kind_state))  # 3 pairs drawn
     assert done.pairs == 3 and [len(c) for c in backend.calls] == [4 + 1, 2]
 
 

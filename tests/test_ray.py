@@ -118,7 +118,7 @@ def test_two_node_cluster_matches_serial_refuses_a_table_unlike_the_drivers_and_
     assert "differs from the driver's" in report["refused"] and "\n" not in report["refused"]
     # more actors than the cluster holds: a setting to change, so no "Continue with"
     assert report["too_many"].startswith("3 actor(s) of backend.cpus_per_actor=1")
-    assert report["too_many"].endswith("the Ray cluster's 2 CPUs; valid: backend.actors <= 2")
+    assert report["too_many"].endswith("2 fit); valid: backend.actors <= 2")
     assert report["nodes"] == 2 and len(set(report["actor_nodes"])) == 2  # one actor per node
     assert shas(d) == shas(serial), out.stdout[-2000:]
     df = pd.read_csv(d / "progress.csv")

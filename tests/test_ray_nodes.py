@@ -59,6 +59,7 @@ def test_split_groups_actors_by_node_and_map_deals_ranges(tmp_path):
     assert report["slow_map_same"] and report["failures_after_slow"] == 1
     assert report["results_while_starting"] > 0 and report["slow_map_s"] < 6.0
     assert report["after_slow"] == [6, 6, 6]
+    assert report["slowest_task_s"] < 2.0, report["slowest_task_s"]
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +90,25 @@ def test_a_node_lost_mid_run_costs_one_failure_and_its_actors_come_back(
     assert line.startswith("node 127.0.0.1 lost with its 1 actor(s)")
     assert "going on with 2 actor(s) on 2 node(s); replicas placed again when CPUs" in line
     assert len([x for x in log.splitlines() if "joined, replaying" in x]) == 1
+
+
+@needs_cluster
+@pytest.mark.slow
+def test_a_hung_tell_costs_a_few_median_tells_and_an_unplaced_replacement_is_dropped(tmp_path):
+    """Deadlines from the phase's own answers: an actor that hangs in a broadcast is killed
+    after a few of that broadcast's median answers (not a task's, not 600 s), its replacement's
+    build and replay are not timed, and a replacement that finds no free CPU is dropped within
+    its start deadline, the broadcast answered by the actors left."""
+    log = in_cluster("deadlines", tmp_path / "run")
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["hung_answers"] == [0, 0] and report["hung_failures"] == 1, report
+    assert report["hung_s"] < 30, report  # 2 s of silence, then a replacement built and caught up
+    assert "was silent for 2 s" in log and "killed as hung" in log
+    assert report["slowest_timed_s"] < 1.0, report  # no build or replay among the timed answers
+    assert report["unplaced_started"] is False, report
+    assert report["unplaced_answers"] == [0] and report["unplaced_s"] < 60, report
+    assert "did not start in" in log and "dropped, its work dealt to the 1 actor(s) left" in log
+    assert report["workers_after"] == 1
 
 
 # --- what runs inside the namespace ---------------------------------------------------------
@@ -183,6 +203,8 @@ def _slow_replacement(backend, slow: Path, report: dict) -> None:
             sum(0 < t - lost[0] < 7.5 for t, _ in results) if lost else 0
         )
         report["after_slow"] = backend.broadcast("add", 0)
+        # the replacement's 8 s build is no task's time: the deadline did not grow with it
+        report["slowest_task_s"] = max(backend._deadline.answers["task"])
     finally:
         RayBackend._lose, RayBackend._result = lose, result  # type: ignore[method-assign]
 
@@ -216,11 +238,57 @@ def _lose_a_node_then_add_one(cluster, run_dir: Path, report: dict, cpus: int = 
     report["added"] = started.returncode == 0 or started.stderr[-2000:]
 
 
+def _deadlines(address: str, run_dir: Path, report: dict) -> None:
+    """A hung broadcast, then a replacement with no CPU to start on (2 actors, 1 per node)."""
+    import os
+    import signal
+
+    import ray
+
+    from es_atari.core.backends import make_backend
+    from es_atari.core.backends.recovery import Deadline
+
+    from .test_ray_workers import Blocker, Parts
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    deadline = Deadline(factor=5, minimum=2.0, first=60.0)
+    backend = make_backend("ray", Parts, None, max_failures=3, address=address, deadline=deadline)
+    try:
+        for _ in range(3):  # the phase timed: a few milliseconds each
+            backend.broadcast("hang", "")
+        started = time.monotonic()
+        report["hung_answers"] = backend.broadcast("hang", str(run_dir / "hang-once"))
+        report["hung_s"] = round(time.monotonic() - started, 1)
+        report["hung_failures"] = backend.failures()
+        backend.map(list(range(20)))
+        report["slowest_timed_s"] = max(max(deadline.answers[p]) for p in ("task", "hang"))
+        # the CPU an actor frees goes to a blocker asked for first: its replacement finds none
+        blocker = ray.remote(num_cpus=1)(Blocker).remote()
+        victim = backend._slots[-1]
+        os.kill(ray.get(victim.where)[2], signal.SIGKILL)
+        ray.get(blocker.ready.remote(), timeout=60)
+        backend.map(list(range(20)))  # the death found, a replacement launched (pending)
+        report["unplaced_started"] = backend._slots[-1].started
+        started = time.monotonic()
+        report["unplaced_answers"] = backend.broadcast("hang", "")
+        report["unplaced_s"] = round(time.monotonic() - started, 1)
+        report["workers_after"] = backend.workers
+        backend.failures()
+    finally:
+        backend.close()
+
+
 def main(name: str, run_dir: str) -> None:
-    head_cpus, nodes, k = {"calls": (2, 1, 1), "node": (1, 2, 1), "node_pools": (2, 2, 2)}[name]
+    shapes = {
+        "calls": (2, 1, 1),
+        "node": (1, 2, 1),
+        "node_pools": (2, 2, 2),
+        "deadlines": (1, 1, 1),
+    }
+    head_cpus, nodes, k = shapes[name]
     with loopback_cluster(run_dir, head_cpus, nodes, node_cpus=k) as (cluster, report):
-        if name == "calls":
-            _calls(cluster.address, run_dir, report)
+        if name in ("calls", "deadlines"):
+            {"calls": _calls, "deadlines": _deadlines}[name](cluster.address, Path(run_dir), report)
             return
         from es_atari.core.loop import train
 

@@ -35,3 +35,20 @@ class Parts:
 
         here = ray.get_runtime_context().get_node_id()
         return tag, part, parts, machine, here, os.getpid()
+
+    def hang(self, path: str) -> int:
+        """The first actor to create `path` stops answering (alive, silent: a hung tell)."""
+        if path:
+            try:
+                os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+                time.sleep(3600)
+            except FileExistsError:
+                pass
+        return self.total
+
+
+class Blocker:
+    """An actor that only holds a CPU, so that a replacement finds none."""
+
+    def ready(self) -> bool:
+        return True

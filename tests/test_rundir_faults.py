@@ -23,7 +23,7 @@ import psutil
 import pytest
 
 from es_atari.atari import files as atari_files
-from es_atari.core import checkpoint, lock, runlog
+from es_atari.core import atomic, checkpoint, lock, runlog
 
 from .conftest import BASE, ROOT, make_config, shas
 from .conftest import run_cli as pool_cli
@@ -422,7 +422,7 @@ def test_a_failed_write_names_its_file_and_leaves_no_temporary_file(tmp_path, mo
     def full(*_args):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(runlog.os, "fsync", full)
+    monkeypatch.setattr(atomic.os, "fsync", full)  # every write goes through core/atomic.py
     target = tmp_path / "status.json"
     with pytest.raises(runlog.WriteError) as e:
         runlog.write_json(target, {"state": "running"})

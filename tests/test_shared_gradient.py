@@ -166,3 +166,32 @@ def test_a_pool_run_leaves_no_gradient_file_behind(tmp_path):
     n_params = json.loads((run_dir / "run.json").read_text())["n_params"]
     path = segment_path(str(run_dir), "pool", n_params)
     assert path.parent.is_dir() and not path.exists(), path
+
+
+def test_a_full_dev_shm_is_said_once_counted_per_generation_and_changes_no_theta(
+    tmp_path, monkeypatch, caplog
+):
+    """The gradient file cannot be made (ENOSPC, as on a full /dev/shm): each tell computes
+    the gradient itself, one line says so, and progress.csv counts it each generation."""
+    import errno
+    import logging
+
+    import pandas as pd
+
+    from es_atari.core.loop import train
+
+    from .conftest import make_config
+    from .test_hashes import SMOKE_SHA256
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr("es_atari.core.replica.SharedGradient", full)
+    overrides = ("game=Pong", "budget=smoke", "seed=0", "backend=serial", "evaluate.at_end=false")
+    with caplog.at_level(logging.WARNING, logger="es_atari"):
+        run_dir = train(make_config(*overrides), tmp_path / "run")
+    df = pd.read_csv(run_dir / "progress.csv")
+    assert df["theta_sha256"].tolist() == SMOKE_SHA256  # the same parameters
+    assert df["shared_fallbacks"].tolist() == [1] * len(df)
+    said = [r.getMessage() for r in caplog.records if "not shared in memory" in r.getMessage()]
+    assert len(said) == 1 and "(No space left on device)" in said[0], said

@@ -114,8 +114,7 @@ def cli(*args, cwd=ROOT):
         (
             "budget=foo",
             "Available options in 'budget': "
-            "humanoid; humanoid_paper; humanoid_walk; local; mujoco_smoke; paper; smoke; survey; "
-            "table1",
+            + "; ".join(sorted(p.stem for p in (CONF_DIR / "budget").glob("*.yaml"))),
         ),
         ("es.sigmaa=1", "Key 'sigmaa' not in 'ESConfig'"),
         ("es.sigma=abc", "'abc' of type 'str' could not be converted to Float"),

@@ -78,6 +78,7 @@ class AtariEnv:
             max_num_frames_per_episode=prep.max_episode_frames,
         )
         atari = self._gym_env.unwrapped
+        assert isinstance(atari, ale_py.env.AtariEnv), "gym.make of an ALE id builds ale_py's env"
         atari.reset(seed=seed)  # seeds ALE's own generator and loads the ROM, once
         self.ale: ale_py.ALEInterface = atari.ale
         self.action_set: tuple[ale_py.Action, ...] = tuple(atari._action_set)

@@ -17,7 +17,7 @@ from es_atari.atari.replica import freeze, make_eval_env, run_policy
 from es_atari.atari.rollout import run_episode
 from es_atari.core import runlog
 from es_atari.core.config import Config
-from es_atari.core.evaluation import score_summary
+from es_atari.core.evaluation import episode_fields
 from es_atari.core.kinds import EvaluationPlan
 from es_atari.core.snapshot import CHECKPOINT_VIDEO, Theta, load_theta
 from es_atari.core.strategy import sha256_of
@@ -47,12 +47,9 @@ def evaluation_plan(config: Config, run_dir: Path, theta: Theta, out_dir: Path) 
         return {
             "game": game.name,
             "ale_id": game.ale_id,
-            **score_summary(results),
+            **episode_fields(results, unit="frames"),
             "noops": [r["noops"] for r in results],
             "episode_frames": [r["frames"] for r in results],
-            "episode_steps": [r["steps"] for r in results],
-            "truncated": [r["truncated"] for r in results],
-            "frames": int(sum(r["frames"] for r in results)),
             "protocol": {
                 "description": "deterministic policy (theta, no noise, greedy actions), "
                 "each episode starting with a random number of no-op frames, raw unclipped score; "

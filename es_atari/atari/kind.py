@@ -18,8 +18,9 @@ from es_atari.atari.config import SCHEMAS
 from es_atari.atari.files import REFERENCE_BATCH_FILE, save_reference_batch
 from es_atari.atari.games import Game, UnknownGameError, resolve_game
 from es_atari.core.backends import Backend
-from es_atari.core.config import Config, ConfigError
-from es_atari.core.generation import Generation
+from es_atari.core.checkpoint import ReplicaStart
+from es_atari.core.config import Config, ConfigError, PlayConfig
+from es_atari.core.generation import Ask, Generation
 from es_atari.core.kinds import lazy
 from es_atari.core.replica import EVAL_MEMBER
 from es_atari.core.rundir import RunDir, write_run_info
@@ -61,7 +62,8 @@ class AtariKind:
     name = "atari"
     schemas = SCHEMAS
     budgets = ("smoke", "local", "survey", "paper")  # es_atari/conf/budget/ presets for Atari
-    groups = "policy=a3c_ff es=openai"
+    unit = "frames"
+    packages = ("torch", "ale-py", "gymnasium", "opencv-python-headless")
     policy_files = (REFERENCE_BATCH_FILE,)
     keys_added_later: ClassVar[dict[str, Any]] = {
         "es.pair_starts": "independent",
@@ -80,18 +82,11 @@ class AtariKind:
     validate = staticmethod(lazy("es_atari.atari.validation:validate"))
 
     @staticmethod
-    def play(
-        config: Config,
-        backend: Backend,
-        generation: int,
-        indices: np.ndarray,
-        cap: int,
-        kind_state: dict[str, Any] | None,
-    ) -> Generation:
+    def play(config: Config, backend: Backend, ask: Ask) -> Generation:
         """The population's episodes and theta's evaluation episodes, in one map (Atari keeps
         no state of its own between generations)."""
-        tasks = generation_tasks(config, generation, indices, cap)
-        return Generation.of(generation, backend.map(tasks), config.es.population)
+        tasks = generation_tasks(config, ask.generation, ask.indices, ask.cap)
+        return Generation.of(ask.generation, backend.map(tasks), config.es.population)
 
     @staticmethod
     def num_params(config: Config, game: Game) -> int:
@@ -105,17 +100,20 @@ class AtariKind:
         return pol.reference_batch_size * env.frame_stack * env.screen_size**2
 
     @staticmethod
-    def prepare(config: Config, game: Game, run: RunDir, n_params: int, workers: int) -> None:
+    def prepare(
+        config: Config, game: Game, run: RunDir, n_params: int, workers: int | None
+    ) -> None:
         if not (run.path / REFERENCE_BATCH_FILE).exists():
             _collect_reference_batch(config, game, run, n_params, workers)
 
     @staticmethod
     def replica_factory(
-        config: Config, game: Game, run_dir: Path, resume: dict[str, Any] | None
+        config: Config, game: Game, run_dir: Path, start: ReplicaStart | None
     ) -> Callable[[], Any]:
         from es_atari.atari.replica import Replica, ReplicaSpec
 
-        spec = ReplicaSpec(config, game.ale_id, str(run_dir), resume and resume["npz_path"])
+        npz = start.npz_path if start else None
+        spec = ReplicaSpec(PlayConfig.of(config), game.ale_id, str(run_dir), npz)
         return functools.partial(Replica, spec)
 
     @staticmethod
@@ -133,7 +131,7 @@ ATARI = AtariKind()
 
 
 def _collect_reference_batch(
-    config: Config, game: Game, run: RunDir, n_params: int, workers: int
+    config: Config, game: Game, run: RunDir, n_params: int, workers: int | None
 ) -> None:
     """The VBN reference batch, from random play seeded by the config; and run.json."""
     from es_atari.atari.replica import make_env

@@ -196,6 +196,7 @@ class AtariPolicy:
                     scale = w[f"vbn{i}.gamma"] / torch.sqrt(var + self.vbn_epsilon)
                     x = centred.mul_(scale.view(shape)).add_(w[f"vbn{i}.beta"].view(shape))
                     x = x.relu_()
+        # [arg-type]: three layers, so three of each; mypy sees tuple[Tensor, ...]
         return VBNStats(tuple(means), tuple(variances))  # type: ignore[arg-type]
 
     def logits(self, theta: np.ndarray, observations: np.ndarray, stats: VBNStats) -> np.ndarray:

@@ -21,14 +21,14 @@ from es_atari.atari.env import AtariEnv, Preprocessing
 from es_atari.atari.files import REFERENCE_BATCH_FILE, load_reference_batch
 from es_atari.atari.policy import AtariPolicy, FrozenPolicy, TorchFrozenPolicy
 from es_atari.atari.rollout import run_episode
-from es_atari.core.config import Config
+from es_atari.core.config import Config, PlayConfig
 from es_atari.core.generation import Episode
 from es_atari.core.replica import MemberTask, ReplicaCore
 
 
 @dataclass(frozen=True)
 class ReplicaSpec:
-    config: Config
+    config: PlayConfig  # what a replica uses of the run's config
     ale_id: str
     run_dir: str
     resume_from: str | None = None  # a checkpoint npz: start from its state, not from the seed
@@ -48,7 +48,7 @@ class AtariResult:
     cpu_seconds: float = 0.0  # its process's CPU time on the task (time.process_time)
 
 
-def make_env(config: Config, ale_id: str) -> AtariEnv:
+def make_env(config: Config | PlayConfig, ale_id: str) -> AtariEnv:
     """The training environment: `config.env` as it stands."""
     return AtariEnv(ale_id, Preprocessing(**asdict(config.env)), seed=config.seed)
 
@@ -68,12 +68,12 @@ def make_eval_env(config: Config, ale_id: str) -> AtariEnv:
     return AtariEnv(ale_id, Preprocessing(**eval_env), seed=config.seed)
 
 
-def make_policy(config: Config, n_actions: int) -> AtariPolicy:
+def make_policy(config: Config | PlayConfig, n_actions: int) -> AtariPolicy:
     env, pol = config.env, config.policy
     return AtariPolicy(n_actions, env.frame_stack, env.screen_size, pol.padding, pol.vbn_epsilon)
 
 
-def run_policy(config: Config, n_actions: int, run_dir: str | Path) -> AtariPolicy:
+def run_policy(config: Config | PlayConfig, n_actions: int, run_dir: str | Path) -> AtariPolicy:
     """The run's policy, with the VBN reference batch its run directory holds."""
     policy = make_policy(config, n_actions)
     policy.set_reference_batch(load_reference_batch(Path(run_dir) / REFERENCE_BATCH_FILE))
@@ -81,7 +81,7 @@ def run_policy(config: Config, n_actions: int, run_dir: str | Path) -> AtariPoli
 
 
 def freeze(
-    policy: AtariPolicy, theta: np.ndarray, config: Config
+    policy: AtariPolicy, theta: np.ndarray, config: Config | PlayConfig
 ) -> FrozenPolicy | TorchFrozenPolicy:
     """The policy for one episode of `theta`, VBN statistics refreshed, as the config asks."""
     return policy.freeze(theta, config.policy.forward, config.policy.refresh_every)
@@ -90,11 +90,15 @@ def freeze(
 class Replica(ReplicaCore):
     """An Atari replica: the emulator and the A3C FF policy with its VBN reference batch."""
 
+    env: AtariEnv
+
     def __init__(self, spec: ReplicaSpec) -> None:
         cfg = self.config = spec.config
         self.env = make_env(cfg, spec.ale_id)
         self.policy = run_policy(cfg, self.env.n_actions, spec.run_dir)
-        self.run_state = self.policy.reference_batch  # the VBN batch: a resume must find it
+        batch = self.policy.reference_batch
+        assert batch is not None, "run_policy sets it"
+        self.run_state = batch  # the VBN batch: a resume must find it
         init = None if spec.resume_from else self.policy.init_theta(cfg.seed)
         self.start_es(cfg, init, spec.resume_from, self.policy.num_params, spec.run_dir)
 

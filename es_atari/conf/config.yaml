@@ -39,13 +39,14 @@ resume:
 # backend=pool and backend=ray: a worker or an actor alive but silent (stopped, deadlocked,
 # swapping, its node unreachable) is taken for hung once it has said nothing for deadline_s
 # seconds on a task or a call: killed, counted as a death (backend.max_failures_per_generation),
-# its task dealt again. null: deadline_factor times the slowest answer timed so far in this run,
-# at least deadline_min_s, and deadline_first_s until the first answer (numba compiles, torch
+# its task dealt again. null: deadline_factor times the median of the run's recent answers in
+# the same phase (a task, an actor's start, a split, a tell, a checkpoint), at least
+# deadline_min_s, and deadline_first_s until the phase's first answer (numba compiles, torch
 # loads). Episode lengths differ by orders of magnitude between kinds and budgets, so the run's
-# own answers say what is slow for it.
+# own answers say what is slow for it; a few median answers, so that a hung worker costs little.
 backend:
   deadline_s: null
-  deadline_factor: 10
+  deadline_factor: 5
   deadline_min_s: 60
   deadline_first_s: 600
 

@@ -69,6 +69,20 @@ class DriverState:
         return cls(**fields)
 
 
+@dataclass(frozen=True)
+class ReplicaStart:
+    """Where a replica starts from instead of the seed (a resume, or a replacement for a worker
+    that died): a checkpoint's npz, and the kind's state the driver kept at it."""
+
+    npz_path: str
+    kind_state: dict[str, Any] | None
+
+    @classmethod
+    def of(cls, manifest: dict[str, Any]) -> ReplicaStart:
+        """From a checkpoint's manifest, as `load` and `checked` return it."""
+        return cls(manifest["npz_path"], DriverState.from_saved(manifest["driver"]).kind_state)
+
+
 def _paths(run_dir: Path, generation: int) -> tuple[Path, Path]:
     base = Path(run_dir) / runlog.CHECKPOINT_DIR / f"ckpt-{generation:06d}"
     return base.with_suffix(".npz"), base.with_suffix(".json")
@@ -176,15 +190,15 @@ def latest_valid(run_dir: Path, at_most: int | None = None) -> dict[str, Any] | 
 
 
 def restart_point(
-    replica_factory: Callable[[dict[str, Any]], Callable[[], Any]],
+    replica_factory: Callable[[ReplicaStart], Callable[[], Any]],
     method: str,
     args: tuple[Any, ...],
 ) -> Callable[[], Callable[[], Any]] | None:
     """Training's restart point for a backend (es_atari/core/backends/recovery.py `Restart`).
     Once replica 0 has written a checkpoint (save_checkpoint(npz)), a replacement is built from
-    it: by `replica_factory(manifest)`, the way a resumed run builds its replicas, with the
-    manifest the driver writes beside the npz right after the call (it holds what the driver
-    keeps, such as MuJoCo's observation statistics). A damaged checkpoint is never started
+    it: by `replica_factory(ReplicaStart.of(manifest))`, the way a resumed run builds its
+    replicas, with the manifest the driver writes beside the npz right after the call (it holds
+    the kind's state the driver keeps). A damaged checkpoint is never started
     from: `checked` refuses it."""
     if method != "save_checkpoint":
         return None
@@ -192,7 +206,7 @@ def restart_point(
 
     def point() -> Callable[[], Any]:
         try:
-            return replica_factory(checked(npz))
+            return replica_factory(ReplicaStart.of(checked(npz)))
         except DamagedCheckpoint as e:
             raise WorkerError(f"{e} ({npz}): no replacement can start from it") from None
 

@@ -28,3 +28,9 @@ def _defaults() -> dict[str, Any]:
 def default(group: str) -> dict[str, Any]:
     """config.yaml's values of one group, as written (interpolations unresolved); a copy."""
     return copy.deepcopy(_defaults()[group])
+
+
+def option(group: str, name: str) -> dict[str, Any]:
+    """One option's file of a group (es_atari/conf/<group>/<name>.yaml), as written."""
+    with (CONF_DIR / group / f"{name}.yaml").open() as f:
+        return yaml.safe_load(f)

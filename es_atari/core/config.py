@@ -18,7 +18,7 @@ import shlex
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from hydra.core.config_store import ConfigStore
 from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -88,6 +88,8 @@ class BackendConfig:
     # ray: 1, one replica per actor; k > 1, each actor a pool of k replicas on its node, dealt
     # an equal share of each generation's tasks (one message out and back per actor)
     replicas_per_actor: int = 1
+    connect_timeout_s: float = 30.0  # ray: joining the cluster; refused past it (ray.yaml)
+    placement: str = "fit"  # ray: fit (what fits, idle CPUs said) or all (ray.yaml)
     # pool, ray: how long a worker may stay silent before it is taken for hung; the values and
     # their meaning are config.yaml's backend block, the one place for every backend
     deadline_s: float | None = MISSING
@@ -132,6 +134,24 @@ class Config:
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     resume: ResumeConfig = field(default_factory=ResumeConfig)
+
+
+@dataclass(frozen=True)
+class PlayConfig:
+    """What a replica uses of a run's config: the target, the seed, and the kind's env, policy
+    and es groups. The driver's groups (budget, backend, checkpoints, evaluation, resume) stay
+    with the driver: a worker is handed, and pickled, only what decides its episodes and its
+    update."""
+
+    game: str
+    seed: int
+    env: Any
+    policy: Any
+    es: Any
+
+    @classmethod
+    def of(cls, config: Config | PlayConfig) -> PlayConfig:
+        return cls(config.game, config.seed, config.env, config.policy, config.es)
 
 
 # backend.address: what ray.init accepts to join a cluster (its docs, "ray.init")
@@ -197,7 +217,8 @@ def to_config(cfg: DictConfig) -> Config:
     """The typed config of a composed one; an interpolation that fails (a budget without an
     entry for the game) is a ConfigError."""
     try:
-        return OmegaConf.to_object(cfg)  # type: ignore[return-value]
+        # a Config: config.yaml's schema is base_config, Config itself (register_configs)
+        return cast(Config, OmegaConf.to_object(cfg))
     except InterpolationResolutionError as e:
         cause = e.__cause__
         message = str(cause) if isinstance(cause, ConfigError) else str(e).splitlines()[0]
@@ -208,7 +229,7 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def es_params(config: Config) -> ESParams:
+def es_params(config: Config | PlayConfig) -> ESParams:
     """The ES core's parameters, from the config: the one place they are assembled."""
     es = config.es
     return ESParams(
@@ -268,8 +289,10 @@ def load_run_config(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) 
     schema = OmegaConf.structured(Config)
     for group, (_, node) in kinds.of(saved).schemas.items():
         schema[group] = OmegaConf.structured(node)
-    merged = OmegaConf.merge(schema, migrate_saved_config(saved), OmegaConf.from_dotlist(overrides))
-    return OmegaConf.to_object(merged)  # type: ignore[return-value]
+    merged = OmegaConf.merge(
+        schema, migrate_saved_config(saved), OmegaConf.from_dotlist(list(overrides))
+    )
+    return cast(Config, OmegaConf.to_object(merged))  # a Config: the schema above is one
 
 
 def hydra_value(value: str) -> str:
@@ -304,8 +327,5 @@ def unreadable_override(overrides: list[str]) -> str | None:
                 return f"cannot read the override {arg!r} ({why}); an override is key=value"
             bare = value.strip("'\"")  # the user's own quotes, as the shell passed them
             fix = shlex.quote(f"{key}={hydra_value(bare)}")
-            ale = (
-                ", or give the ALE id: game=MontezumaRevenge" if key.lstrip("+~") == "game" else ""
-            )
-            return f"Hydra cannot read the override {arg!r} ({why}); quote its value: {fix}{ale}"
+            return f"Hydra cannot read the override {arg!r} ({why}); quote its value: {fix}"
     return None

@@ -24,6 +24,7 @@ from es_atari.core.snapshot import (
     output_dir,
     select_theta,
 )
+from es_atari.core.streams import Stream, generator
 
 log = logging.getLogger("es_atari")
 
@@ -89,7 +90,8 @@ def evaluate_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()) -> 
     result = out_dir / (runlog.EVAL_FILE if theta.generation is None else CHECKPOINT_EVAL_FILE)
     plan = kinds.of(config).evaluation(config, run_dir, theta, out_dir)
     results, sha, seconds = _play(config, plan.factory, plan.tasks, plan.unit)
-    return _finish(plan.report(results, sha), run_dir, theta, sha, seconds, result)
+    report = {"kind": kinds.kind_name(config), "unit": plan.unit, **plan.report(results, sha)}
+    return _finish(report, run_dir, theta, sha, seconds, result)
 
 
 def score_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -101,6 +103,46 @@ def score_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
         "min": float(scores.min()),
         "max": float(scores.max()),
         "scores": scores.tolist(),
+    }
+
+
+def episode_fields(results: list[dict[str, Any]], unit: str = "steps") -> dict[str, Any]:
+    """The fields every kind's report has on its episodes: the scores' summary, each episode's
+    agent steps and whether a cap cut it, and the evaluation's frames (`unit`: the results' key
+    they are counted in, "frames" or "steps")."""
+    return {
+        **score_summary(results),
+        "episode_steps": [r["steps"] for r in results],
+        "truncated": [r["truncated"] for r in results],
+        "frames": int(sum(r[unit] for r in results)),
+    }
+
+
+def env_seeds(config: Any) -> list[int]:
+    """`evaluate.episodes` env seeds from the evaluation's own stream, for a kind whose episodes
+    start from a seeded env reset (MuJoCo, classic control)."""
+    rng = generator(config.seed, Stream.EVALUATION)
+    return [int(s) for s in rng.integers(2**31, size=config.evaluate.episodes)]
+
+
+def seeded_report(name: str, env_id: str, results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The report's fields on such a kind's episodes (gymnasium's id, frames in timesteps)."""
+    return {
+        "game": name,
+        "env_id": env_id,
+        **episode_fields(results),
+        "env_seeds": [r["env_seed"] for r in results],
+    }
+
+
+def seeded_result(episode: int, env_seed: int, score: float, steps: int, truncated: bool) -> dict:
+    """One episode's result as such a kind's evaluation worker returns it."""
+    return {
+        "episode": episode,
+        "score": score,
+        "env_seed": env_seed,
+        "steps": steps,
+        "truncated": truncated,
     }
 
 

@@ -30,6 +30,18 @@ class Result(Protocol):
     def cpu_seconds(self) -> float: ...  # its process's CPU time on it (other load excluded)
 
 
+@dataclass(frozen=True)
+class Ask:
+    """What the loop asks a kind's evaluate step (`Kind.play`) to play: the generation, its
+    antithetic pairs' noise indices (strategy.ask's, in pair order), the episode cap in force
+    and the kind's own state before the generation (None: a fresh run's, or a kind without)."""
+
+    generation: int
+    indices: np.ndarray
+    cap: int
+    kind_state: dict[str, Any] | None = None
+
+
 class NonFiniteError(RuntimeError):
     """A return, the update or theta is not finite; nothing non-finite is checkpointed."""
 

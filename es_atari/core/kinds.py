@@ -22,8 +22,9 @@ from es_atari.core.errors import ConfigError
 
 if TYPE_CHECKING:
     from es_atari.core.backends import Backend
+    from es_atari.core.checkpoint import ReplicaStart
     from es_atari.core.config import Config
-    from es_atari.core.generation import Generation
+    from es_atari.core.generation import Ask, Generation
     from es_atari.core.rundir import RunDir
     from es_atari.core.snapshot import Theta
     from es_atari.core.validation import Checks
@@ -55,9 +56,11 @@ class Kind(Protocol):
     # group -> (the option of es_atari/conf/<group>/ this kind's schema types, the schema dataclass)
     schemas: dict[str, tuple[str, type]]
     budgets: tuple[str, ...]  # es_atari/conf/budget/ presets written for this kind
-    groups: str  # what to pass on the command line for this kind, for error messages
+    unit: str  # what its progress.csv `frames` count: "frames" (emulator frames), "timesteps"
     # result-changing keys added since this kind's first runs, with the value they used then
     keys_added_later: dict[str, Any]
+    # the libraries its episodes run on, whose versions a run records (es_atari/core/versions.py)
+    packages: tuple[str, ...]
     # the files beside theta_final.npy that playing the trained policy needs
     policy_files: tuple[str, ...]
 
@@ -73,24 +76,21 @@ class Kind(Protocol):
     def checkpoint_bytes(self, config: Config) -> int:
         """What a checkpoint holds beside theta and Adam's moments (Atari: the VBN batch)."""
 
-    def prepare(self, config: Config, target: Any, run: RunDir, n: int, workers: int) -> None:
-        """What a new run writes before its replicas start (run.json, Atari's VBN batch)."""
+    def prepare(
+        self, config: Config, target: Any, run: RunDir, n: int, workers: int | None
+    ) -> None:
+        """What a new run writes before its replicas start (run.json, Atari's VBN batch);
+        `workers` None: ray's actors unset (the cluster's CPUs decide)."""
 
     def replica_factory(
-        self, config: Config, target: Any, run_dir: Path, resume: dict[str, Any] | None
-    ) -> Callable[[], Any]: ...
+        self, config: Config, target: Any, run_dir: Path, start: ReplicaStart | None
+    ) -> Callable[[], Any]:
+        """What builds a replica: from the seed (`start` None), or from a checkpoint and the
+        kind's state at it."""
 
-    def play(
-        self,
-        config: Config,
-        backend: Backend,
-        generation: int,
-        indices: Any,
-        cap: int,
-        kind_state: dict[str, Any] | None,
-    ) -> Generation:
-        """Algorithm 2's evaluate step: the generation's episodes, played by `backend`, from
-        the kind's state before it; the Generation carries the state after it."""
+    def play(self, config: Config, backend: Backend, ask: Ask) -> Generation:
+        """Algorithm 2's evaluate step: the episodes `ask` names, played by `backend`, from the
+        kind's state before them; the Generation carries the state after them."""
 
     def broadcast(self, config: Config, kind_state: dict[str, Any] | None) -> Any:
         """What every replica's `tell` receives beside the returns, from the kind's state after
@@ -138,7 +138,14 @@ def get(name: str) -> Kind:
     if name not in _REGISTERED:
         raise KeyError(f"env.kind={name!r} is invalid; valid: {', '.join(_REGISTERED)}")
     module, _, attribute = _REGISTERED[name].partition(":")
-    return getattr(importlib.import_module(module), attribute)  # type: ignore[no-any-return]
+    return getattr(importlib.import_module(module), attribute)
+
+
+def choice(kind: Kind) -> str:
+    """How the command line chooses `kind`, for error messages: its `kind=` preset and the
+    groups and budgets it stands for (es_atari/conf/kind/<name>.yaml)."""
+    groups = " ".join(f"{group}={option}" for group, (option, _) in kind.schemas.items())
+    return f"kind={kind.name} ({groups}; budgets {', '.join(kind.budgets)})"
 
 
 def kind_name(config: Any) -> str:

@@ -39,15 +39,22 @@ from es_atari.core import (
     lock,
     rundir,
     runlog,
+    shared_gradient,
     signals,
     strategy,
     tensorboard,
 )
-from es_atari.core.backends import Backend, CapacityError, WorkerError, make_backend
+from es_atari.core.backends import (
+    Backend,
+    CapacityError,
+    StoppedAtStart,
+    WorkerError,
+    make_backend,
+)
 from es_atari.core.backends.recovery import Deadline
 from es_atari.core.checkpoint import DriverState
 from es_atari.core.config import Config, default_workers, es_params, to_config
-from es_atari.core.generation import Generation, NonFiniteError
+from es_atari.core.generation import Ask, Generation, NonFiniteError
 from es_atari.core.kinds import Kind
 from es_atari.core.noise import NoiseTableError, verify_table
 from es_atari.core.progress import Budget, budget_line
@@ -99,7 +106,8 @@ def _train(
     driver = DriverState.from_saved(run.resume["driver"]) if run.resume else DriverState()
     if not run.resume:
         driver.episode_cap = config.es.episode_cap.initial
-    factory = kind.replica_factory(config, game, run.path, run.resume)
+    start = checkpoint.ReplicaStart.of(run.resume) if run.resume else None
+    factory = kind.replica_factory(config, game, run.path, start)
     # A replacement for a worker that dies starts from the newest checkpoint, as a resume does
     # (es_atari/core/backends/recovery.py); a Ray node finds or builds the table, checked as here.
     restart = functools.partial(
@@ -117,6 +125,8 @@ def _train(
             address=be.address,
             cpus_per_worker=be.cpus_per_actor,
             replicas_per_actor=be.replicas_per_actor,
+            connect_timeout_s=be.connect_timeout_s,
+            placement=be.placement,
             deadline=Deadline(
                 be.deadline_s, be.deadline_factor, be.deadline_min_s, be.deadline_first_s
             ),
@@ -136,6 +146,8 @@ def _train(
             kind.finish(run, driver.kind_state, config)
         finally:
             backend.close()
+    except StoppedAtStart as e:  # Ctrl-C or SIGTERM while joining a cluster: at once
+        raise Interrupted(e.signum, e.what, run.resume_command()) from None
     except CapacityError as e:  # the same command would be refused again: no "Continue with"
         raise TrainingStopped(str(e)) from e
     except (WorkerError, NonFiniteError) as e:
@@ -167,14 +179,16 @@ def run_generations(
         _checkpoint(backend, run, driver, config)
     budget = Budget.of(config)
     last_eval = _last_eval(progress.rows)  # budget.target_return reads the newest evaluation
+    said = shared_gradient.Fallbacks()
     while not budget.met(driver.generation, driver.frames, last_eval):
         generation, cap, started = driver.generation, driver.episode_cap, time.perf_counter()
         indices = strategy.ask(params, generation, noise_size, n_params)  # ask
-        done = kind.play(config, backend, generation, indices, cap, driver.kind_state)  # evaluate
+        done = kind.play(config, backend, Ask(generation, indices, cap, driver.kind_state))
         used = indices[: done.pairs]  # every pair, unless a MuJoCo batch filled before its last
         # tell: each machine's workers compute the gradient once between them, then every
         # replica takes the step itself (es_atari/core/shared_gradient.py)
-        backend.split("share_gradient", generation, used, done.returns_by_pair)
+        split = backend.split("share_gradient", generation, used, done.returns_by_pair)
+        fallbacks = said.count(split)  # workers not sharing in memory: said once, counted
         shared = kind.broadcast(config, done.kind_state)  # with the returns: scalars, no theta
         infos = backend.broadcast("tell", generation, used, done.returns_by_pair, shared)
         info = _agreed(generation, infos)  # tell: every replica applied the same update
@@ -188,6 +202,7 @@ def run_generations(
         driver.wall_s = time.perf_counter() - clock
         driver.episode_cap = strategy.next_episode_cap(cap, done.lengths, cap_rule)
         row = progress_row(driver, done, info, cap, backend, time.perf_counter() - started)
+        row["shared_fallbacks"] = fallbacks
         board.write(row)  # before the log: a kill between the two leaves no logged row unseen
         progress.append(row)
         _log_generation(row, config)
@@ -298,10 +313,11 @@ def _evaluate(run_dir: Path) -> None:
 
     report = evaluate_run(run_dir)
     log.info(
-        "evaluation: %.1f +- %.1f over %d episodes (%s frames) -> %s",
+        "evaluation: %.1f +- %.1f over %d episodes (%s %s) -> %s",
         report["mean"],
         report["std"],
         len(report["scores"]),
         f"{report['frames']:,}",
+        report["unit"],
         run_dir / runlog.EVAL_FILE,
     )

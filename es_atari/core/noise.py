@@ -22,7 +22,6 @@ per worker (what that costs: docs/performance.md, "Costs the design rests on").
 
 from __future__ import annotations
 
-import contextlib
 import fcntl
 import hashlib
 import os
@@ -32,6 +31,8 @@ from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
+
+from es_atari.core import atomic
 
 BUILD_CHUNK = 8_000_000  # values per RandomState.randn call while building (bounded memory)
 HASH_CHUNK = 1 << 23  # bytes read at a time while hashing the file
@@ -64,16 +65,8 @@ def build_values(size: int, seed: int, chunk: int = BUILD_CHUNK):
 
 
 def _write_atomic(path: Path, write: Callable[[BinaryIO], object]) -> None:
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)  # atomic: no reader ever sees half a file
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+    with atomic.replaced(path) as tmp, open(tmp, "wb") as f:
+        write(f)
 
 
 def _ready(path: Path, size: int) -> bool:

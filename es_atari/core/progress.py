@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from es_atari.core.config import Config
 
 
 @dataclass(frozen=True)
@@ -22,8 +26,8 @@ class Budget:
     target_return: float | None = None
 
     @classmethod
-    def of(cls, config: object) -> Budget:
-        budget = config.budget  # type: ignore[attr-defined]
+    def of(cls, config: Config) -> Budget:
+        budget = config.budget
         return cls(int(budget.frames), budget.generations, budget.target_return)
 
     def met(self, generations_done: int, frames: int, eval_return: float | None = None) -> bool:

@@ -14,9 +14,16 @@ from typing import Any, Protocol
 import numpy as np
 
 from es_atari.core import checkpoint, runlog, strategy
-from es_atari.core.config import Config, es_params
+from es_atari.core.config import PlayConfig, es_params
 from es_atari.core.noise import NoiseTable
-from es_atari.core.shared_gradient import SharedGradient, segment_path, tag_of
+from es_atari.core.shared_gradient import (
+    SharedGradient,
+    fallback_reason,
+    off_memory,
+    segment_path,
+    tag_of,
+)
+from es_atari.core.streams import Stream, generator
 
 EVAL_MEMBER = -1  # a task whose member is EVAL_MEMBER plays the unperturbed theta
 
@@ -35,6 +42,22 @@ class MemberTask:
         return 0 if self.member == EVAL_MEMBER else 1 - 2 * (self.member % 2)
 
 
+@dataclass(frozen=True)
+class RolloutTask(MemberTask):
+    """A task of a kind whose episodes end by the env or a step cap and draw from the task's own
+    stream (MuJoCo, classic control): the cap, and which evaluation episode it is."""
+
+    step_cap: int  # env steps
+    eval_index: int = 0  # which of the generation's evaluation episodes (EVAL_MEMBER only)
+
+    def rng(self, seed: int) -> np.random.Generator:
+        """The rollout's stream: training member m draws from (generation, 0, m), evaluation
+        episode e from (generation, 1, e); never from the worker that plays it."""
+        if self.member == EVAL_MEMBER:
+            return generator(seed, Stream.ROLLOUT, self.generation, 1, self.eval_index)
+        return generator(seed, Stream.ROLLOUT, self.generation, 0, self.member)
+
+
 class Closable(Protocol):
     def close(self) -> None: ...
 
@@ -48,7 +71,7 @@ class ReplicaCore:
 
     def start_es(
         self,
-        config: Config,
+        config: PlayConfig,
         init_theta: np.ndarray | None,
         resume_from: str | None,
         size: int,
@@ -94,9 +117,11 @@ class ReplicaCore:
         part: int,
         parts: int,
         machine: str,
-    ) -> None:
+    ) -> list[str]:
         """Compute this worker's part of the generation's gradient into its machine's file
-        (the backend's split: es_atari/core/shared_gradient.py); its theta is left as it is."""
+        (the backend's split: es_atari/core/shared_gradient.py); its theta is left as it is.
+        Returns why it could not share through memory ([] when it did): the driver says it
+        and counts it (progress.csv's shared_fallbacks)."""
         dim = self.state.theta.size
         path = segment_path(self.run_dir, machine, dim)
         if self.shared is None or self.shared.path != path:
@@ -104,9 +129,9 @@ class ReplicaCore:
                 self.shared.close()
             try:
                 self.shared = SharedGradient(path, dim)
-            except OSError:  # no room for it: this worker's tell computes the gradient itself
+            except OSError as e:  # no room for it: this worker's tell computes the gradient
                 self.shared = None
-                return
+                return [fallback_reason(path, e)]
 
         def compute(lo: int, hi: int) -> np.ndarray:
             return strategy.estimate_gradient(
@@ -114,6 +139,7 @@ class ReplicaCore:
             )
 
         self.shared.write(tag_of(generation, indices, returns), part, parts, compute)
+        return off_memory(path)
 
     def tell(
         self, generation: int, indices: np.ndarray, returns: np.ndarray, shared: Any = None
@@ -123,7 +149,8 @@ class ReplicaCore:
         what the kind broadcasts beside the returns (`receive`)."""
         if generation != self.state.generation:
             raise RuntimeError(f"tell for generation {generation} at {self.state.generation}")
-        gradient = self.shared and self.shared.read(tag_of(generation, indices, returns))
+        tag = tag_of(generation, indices, returns)
+        gradient = self.shared.read(tag) if self.shared is not None else None
         self.state, info = strategy.tell(
             self.state, self.params, self.noise, indices, returns, gradient=gradient
         )

@@ -183,7 +183,7 @@ def open_run(
         repair.remove_leftovers(run_dir)
         for name, text in hydra_files.items():
             runlog.write_text(run_dir / runlog.CONFIG_DIR / name, text)
-        status = {"generation": -1, "frames": 0, "started": time.time()}
+        status: dict[str, Any] = {"generation": -1, "frames": 0, "started": time.time()}
         run = RunDir(run_dir, status, None, overrides)
         run.set_status(state="running")
         return run
@@ -277,6 +277,8 @@ def write_run_info(
         run.path / runlog.RUN_FILE,
         {
             **fields,
+            "kind": kinds.kind_name(config),
+            "unit": kinds.of(config).unit,  # what progress.csv's frames count
             "n_params": n_params,
             "seed": config.seed,
             "budget": config.budget.name,

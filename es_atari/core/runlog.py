@@ -23,18 +23,17 @@ keeps the two in step.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import json
-import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from es_atari.core import atomic
 
 PROGRESS_FILE = "progress.csv"
 STATUS_FILE = "status.json"
@@ -86,6 +85,10 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "again, the run's parameters unchanged); 0 in rows logged while the column was absent",
     "bytes_per_worker": "bytes a worker sent and received this generation (mean over workers); "
     "scalars only, no parameter vectors",
+    "shared_fallbacks": "workers whose part of the update's gradient could not be shared in "
+    "memory this generation (/dev/shm full or unwritable: the file on disk, or each such worker "
+    "computing the whole gradient; a line says why, once); the parameters are the same either "
+    "way; 0 in rows logged while the column was absent",
     "cpu_s": "CPU seconds the workers' processes spent on this generation's episodes "
     "(time.process_time per task, so other load on the cores does not count; the driver's "
     "update and messaging excluded); empty in rows logged while the column was absent",
@@ -96,8 +99,9 @@ DROPPED_COLUMNS: tuple[str, ...] = ()
 # Columns added since some run directories were logged, with the value their rows get on resume
 # (worker_failures was dropped on 2026-12-15 and added back the same day: runs logged in
 # between lack it, and no worker of theirs was replaced; cpu_s came on 2026-12-24: no CPU time
-# was measured before, so those rows leave it empty).
-ADDED_COLUMNS: dict[str, str] = {"worker_failures": "0", "cpu_s": ""}
+# was measured before, so those rows leave it empty; shared_fallbacks came on 2026-12-24 too:
+# no fallback was counted before).
+ADDED_COLUMNS: dict[str, str] = {"worker_failures": "0", "cpu_s": "", "shared_fallbacks": "0"}
 
 
 class WriteError(OSError):
@@ -109,23 +113,13 @@ class WriteError(OSError):
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    tmp: str | None = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes files private; run logs are meant to be shared
-        os.replace(tmp, path)
-    except BaseException as e:
-        if tmp is not None:
-            with contextlib.suppress(OSError):  # a read-only file system refuses this too
-                Path(tmp).unlink(missing_ok=True)
-        if isinstance(e, OSError) and not isinstance(e, WriteError):
-            raise WriteError(e.errno, e.strerror or str(e), str(path)) from e
-        raise
+        with atomic.replaced(path) as tmp:
+            tmp.write_bytes(data)
+    except OSError as e:
+        if isinstance(e, WriteError):
+            raise
+        raise WriteError(e.errno, e.strerror or str(e), str(path)) from e
 
 
 def unwritable(path: Path) -> str | None:
@@ -185,7 +179,9 @@ def leftovers(run_dir: Path) -> list[Path]:
         run_dir / EVAL_ARCHIVE_DIR,
     ):
         if folder.is_dir():
-            found += sorted(p for p in folder.glob(".*.tmp") if p.is_file())
+            found += sorted(
+                p for p in folder.glob(atomic.TEMPORARY.format(name="*")) if p.is_file()
+            )
     return found
 
 

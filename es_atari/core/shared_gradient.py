@@ -29,14 +29,18 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import logging
 import mmap
 import os
 import struct
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+log = logging.getLogger("es_atari")
 
 MAX_PARTS = 1024  # workers of one machine sharing a gradient (more: the last ones share none)
 ALIGN = 16  # float32 values: a part starts on a 64-byte cache line, so parts never share one
@@ -46,8 +50,39 @@ HEADER = MAX_PARTS * RECORD.size
 
 def shared_dir() -> Path:
     """/dev/shm where it exists (memory, never written to disk), else the temporary directory."""
-    shm = Path("/dev/shm")
-    return shm if shm.is_dir() and os.access(shm, os.W_OK) else Path(tempfile.gettempdir())
+    return SHM if SHM.is_dir() and os.access(SHM, os.W_OK) else Path(tempfile.gettempdir())
+
+
+SHM = Path("/dev/shm")
+
+
+def fallback_reason(path: Path, error: OSError) -> str:
+    """Why a worker could not map its machine's gradient file, in one line."""
+    why = error.strerror or str(error)
+    return f"{path.parent} refused the shared gradient ({why}): each worker computes it whole"
+
+
+def off_memory(path: Path) -> list[str]:
+    """[why] where /dev/shm exists but the file is elsewhere (it is unwritable); else []."""
+    if path.parent == SHM or not SHM.is_dir():
+        return []
+    return [f"{SHM} is not writable: the shared gradient is on disk, in {path.parent}"]
+
+
+class Fallbacks:
+    """The driver's account of the splits: how many workers could not share through memory
+    this generation (progress.csv's shared_fallbacks), each reason said once in a line."""
+
+    def __init__(self) -> None:
+        self.said: set[str] = set()
+
+    def count(self, answers: list[Any]) -> int:
+        reasons = [r for answer in answers for r in (answer or [])]
+        for reason in dict.fromkeys(reasons):
+            if reason not in self.said:
+                self.said.add(reason)
+                log.warning("the gradient is not shared in memory: %s", reason)
+        return len(reasons)
 
 
 def segment_path(run_dir: str, machine: str, dim: int) -> Path:
@@ -74,7 +109,7 @@ def part_range(dim: int, part: int, parts: int) -> tuple[int, int]:
 
 def _digest(tag: bytes, part: int, parts: int, values: np.ndarray) -> bytes:
     h = hashlib.blake2b(tag + struct.pack("<qq", part, parts), digest_size=32)
-    h.update(memoryview(np.ascontiguousarray(values)).cast("B"))
+    h.update(np.ascontiguousarray(values).data.cast("B"))
     return h.digest()
 
 

@@ -59,6 +59,17 @@ def _name(signum: int) -> str:
     return signal.Signals(signum).name
 
 
+signal_name = _name
+
+
+def stop_requested() -> int | None:
+    """The signal that asked the running loop to stop, if one did: a start that waits on the
+    network (joining a Ray cluster) looks, so that it stops at once rather than after a
+    generation that has not begun."""
+    with _running_stop_lock:
+        return _running_stop[-1].stop.get("signum") if _running_stop else None
+
+
 @contextlib.contextmanager
 def signal_handlers_kept() -> Iterator[None]:
     """SIGINT's and SIGTERM's handlers as they were before the block, whatever it installs:

@@ -55,6 +55,7 @@ COLUMN_TAGS: dict[str, str] = {
     "workers": "throughput/workers",
     "worker_failures": "throughput/worker_failures",
     "cpu_s": "throughput/cpu_s",
+    "shared_fallbacks": "throughput/shared_fallbacks",
     "generation": "counters/generation",
     "steps": "counters/steps",
     "episodes": "counters/episodes",
@@ -136,10 +137,11 @@ def disable() -> None:
 try:
     from hydra.experimental.callback import Callback
 except ImportError:  # pragma: no cover - hydra is a dependency
-    Callback = object  # type: ignore[assignment,misc]
+    # [misc, assignment]: a class rebound to another, which mypy refuses; never run
+    Callback = object  # type: ignore[misc,assignment]
 
 
-class TensorBoardCallback(Callback):  # type: ignore[misc,valid-type]
+class TensorBoardCallback(Callback):
     """es_atari/conf/logging/tensorboard.yaml's hydra.callbacks entry: on for each job of the
     command."""
 

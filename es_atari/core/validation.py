@@ -24,8 +24,13 @@ class Checks:
 
     def integer(self, key: str, value: object, low: int, high: int | None = None) -> None:
         valid = f"an integer >= {low}" if high is None else f"an integer in {low}..{high}"
-        ok = isinstance(value, int) and not isinstance(value, bool) and value >= low
-        self.need(ok and (high is None or value <= high), key, value, valid)  # type: ignore[operator]
+        ok = (
+            isinstance(value, int)
+            and not isinstance(value, bool)
+            and value >= low
+            and (high is None or value <= high)
+        )
+        self.need(ok, key, value, valid)
 
     def even(self, key: str, value: int, meaning: str) -> None:
         """A positive even count: episodes that come in antithetic pairs."""
@@ -115,11 +120,14 @@ class Checks:
             be.replicas_per_actor,
             "an integer >= 1 (1: one replica per actor; k: a pool of k replicas per actor)",
         )
+        timeout = be.connect_timeout_s
+        self.number("backend.connect_timeout_s", timeout, "> 0", timeout > 0)
+        self.need(be.placement in PLACEMENTS, "backend.placement", be.placement, "fit, all")
         self.need(
             be.deadline_s is None or (math.isfinite(be.deadline_s) and be.deadline_s > 0),
             "backend.deadline_s",
             be.deadline_s,
-            "null (from the run's slowest answers) or a number of seconds > 0",
+            "null (from the run's median answers) or a number of seconds > 0",
         )
         self.number("backend.deadline_factor", be.deadline_factor, ">= 1", be.deadline_factor >= 1)
         for key in ("deadline_min_s", "deadline_first_s"):
@@ -133,6 +141,9 @@ class Checks:
         """The table must hold a whole perturbation of the policy."""
         valid = f"at least the policy's {dim:,} parameters for {name}"
         self.need(size >= dim, "es.noise.size", size, valid)
+
+
+PLACEMENTS = ("fit", "all")  # backend.placement (es_atari/conf/backend/ray.yaml)
 
 
 def validate(cfg: Config) -> Target:
@@ -195,15 +206,19 @@ def check_kinds(cfg: Config) -> Kind:
         kind = kinds.of(cfg)
     except KeyError as e:
         raise ConfigError(str(e.args[0])) from None
-    options = {
-        node: (name, option)
-        for name in kinds.names()
-        for option, node in kinds.get(name).schemas.values()
-    }
     for group in ("policy", "es"):
-        found, option = options[type(getattr(cfg, group))]
-        if found != kind.name:
+        chosen = type(getattr(cfg, group))
+        if chosen is not kind.schemas[group][1]:  # a schema two kinds share is either's
+            option = next(
+                (
+                    o
+                    for k in kinds.names()
+                    for o, node in [kinds.get(k).schemas[group]]
+                    if node is chosen
+                ),
+                chosen.__name__,
+            )
             raise ConfigError(
-                f"{group}={option} is invalid with env={kind.name}; valid: {kind.groups}"
+                f"{group}={option} is invalid with env={kind.name}; valid: {kinds.choice(kind)}"
             )
     return kind

@@ -5,12 +5,13 @@ says how many steps make a second of real time (Atari: 15, four 60 Hz frames a s
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from es_atari.core import atomic
 
 MP4_SCALE_BELOW = 320  # images narrower than this are scaled up (Atari's 160) in the MP4
 GIF_MAX_WIDTH = 320  # a GIF of larger images (MuJoCo's renders) would be tens of MB: MP4 only
@@ -70,20 +71,18 @@ def write_mp4(path: Path, images: Sequence[np.ndarray], fps: int) -> None:
             )
     height, width = shape[:2]
     pad = ((0, height % 2), (0, width % 2), (0, 0))
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with av.open(str(tmp), mode="w", format="mp4", options={"movflags": "+faststart"}) as out:
-            stream = out.add_stream("libx264", rate=int(fps))
-            stream.width, stream.height = width + width % 2, height + height % 2
-            stream.pix_fmt = "yuv420p"  # browsers play no other H.264 chroma layout
-            stream.options = {"crf": str(MP4_CRF), "preset": MP4_PRESET}
-            for image in images:
-                frame = av.VideoFrame.from_ndarray(np.pad(image, pad, mode="edge"), format="rgb24")
-                out.mux(stream.encode(frame))
-            out.mux(stream.encode())  # the frames the encoder still holds
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with (
+        atomic.replaced(path) as tmp,
+        av.open(str(tmp), mode="w", format="mp4", options={"movflags": "+faststart"}) as out,
+    ):
+        stream = out.add_stream("libx264", rate=int(fps))
+        stream.width, stream.height = width + width % 2, height + height % 2
+        stream.pix_fmt = "yuv420p"  # browsers play no other H.264 chroma layout
+        stream.options = {"crf": str(MP4_CRF), "preset": MP4_PRESET}
+        for image in images:
+            frame = av.VideoFrame.from_ndarray(np.pad(image, pad, mode="edge"), format="rgb24")
+            out.mux(stream.encode(frame))
+        out.mux(stream.encode())  # the frames the encoder still holds
 
 
 def write_videos(
@@ -105,8 +104,10 @@ def write_videos(
         frames = [
             Image.fromarray(annotate(s, r, label)) for s, r in zip(screens, scores, strict=True)
         ]
-        tmp = gif.with_suffix(".tmp.gif")
-        frames[0].save(tmp, save_all=True, append_images=frames[1:], duration=1000 // fps, loop=0)
-        os.replace(tmp, gif)
+        with atomic.replaced(gif) as tmp:
+            frames[0].save(
+                tmp, format="GIF", save_all=True, append_images=frames[1:],
+                duration=1000 // fps, loop=0,
+            )  # fmt: skip
         written.insert(0, gif.name)
     return written

@@ -20,7 +20,7 @@ its info dict and per-call overheads, so observations, rewards and terminations 
 bit for bit (tests/test_mujoco_fast_env.py). Resets stay gymnasium's own.
 
 It needs numpy, gymnasium[mujoco] and its siblings ``es_atari.mujoco.fast``,
-``es_atari.mujoco.policy``, ``es_atari.mujoco.obstat`` and ``es_atari.mujoco.tasks`` only.
+``es_atari.blocks.mlp``, ``es_atari.blocks.obstat`` and ``es_atari.mujoco.tasks`` only.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from es_atari.blocks.mlp import MLP
+from es_atari.blocks.obstat import ObNorm, ObStat
 from es_atari.mujoco.fast import fast_step_for
-from es_atari.mujoco.obstat import ObNorm, ObStat
-from es_atari.mujoco.policy import MLP
 from es_atari.mujoco.tasks import task
 
 if TYPE_CHECKING:
@@ -63,20 +63,24 @@ class MujocoEnv:
         **make_kwargs: Any,
     ) -> None:
         import gymnasium as gym  # deferred: importing this module must not need MuJoCo
+        from gymnasium.envs.mujoco.mujoco_env import MujocoEnv as GymMujocoEnv
 
         wrapped = gym.make(env_id, disable_env_checker=True, **make_kwargs)
         spec_cap = wrapped.spec.max_episode_steps if wrapped.spec is not None else None
         self.env_id = env_id
-        self._env = wrapped.unwrapped
+        env = wrapped.unwrapped
+        assert isinstance(env, GymMujocoEnv), f"{env_id} is not a gymnasium MuJoCo env"
+        self._env = env
         cap = max_episode_steps if max_episode_steps is not None else spec_cap
         if cap is None or cap < 1:
             raise ValueError(f"{env_id}: no episode step cap (give max_episode_steps)")
         self.max_episode_steps = int(cap)
         self.clip_actions = clip_actions
-        space = self._env.action_space
+        space, ob_space = self._env.action_space, self._env.observation_space
+        assert isinstance(space, gym.spaces.Box) and isinstance(ob_space, gym.spaces.Box)
         self.ac_low = np.asarray(space.low, dtype=np.float64)
         self.ac_high = np.asarray(space.high, dtype=np.float64)
-        self.ob_dim = int(np.prod(self._env.observation_space.shape))
+        self.ob_dim = int(np.prod(ob_space.shape))
         self.ac_dim = int(self.ac_low.size)
         self.steps = 0
         self.total_steps = 0
@@ -111,7 +115,9 @@ class MujocoEnv:
             obs, reward, terminated = self._fast.step(a)
             truncated = False  # gymnasium's step never truncates: TimeLimit does, bypassed here
         else:
-            obs, reward, terminated, truncated, _ = self._env.step(a)
+            # [arg-type]: gymnasium annotates a float32 action; MuJoCo's controls are float64
+            # and the action goes to them as given
+            obs, reward, terminated, truncated, _ = self._env.step(a)  # type: ignore[arg-type]
         self.steps += 1
         self.total_steps += 1
         self.episode_return += float(reward)
@@ -132,7 +138,9 @@ class MujocoEnv:
             import mujoco
 
             self._env.render()  # the first render makes the viewer and its scene
-            flags = self._env.mujoco_renderer.viewer.scn.flags
+            viewer = self._env.mujoco_renderer.viewer
+            assert viewer is not None, "the render above made it"
+            flags = viewer.scn.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             self._plain_scene = True
         return np.asarray(self._env.render())

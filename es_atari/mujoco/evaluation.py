@@ -13,16 +13,16 @@ from typing import Any
 
 import numpy as np
 
+from es_atari.blocks.obstat import ObStat
 from es_atari.core import runlog, strategy
 from es_atari.core.config import Config
-from es_atari.core.evaluation import score_summary
+from es_atari.core.evaluation import env_seeds, seeded_report, seeded_result
 from es_atari.core.kinds import EvaluationPlan
 from es_atari.core.snapshot import CHECKPOINT_VIDEO, EvaluationError, Theta, load_theta
-from es_atari.core.streams import Stream, generator
+from es_atari.core.streams import Stream
 from es_atari.core.video import ScoredScreens, write_videos
 from es_atari.mujoco.env import run_episode
 from es_atari.mujoco.files import OBSTAT_FILE, read_final_norm
-from es_atari.mujoco.obstat import ObStat
 from es_atari.mujoco.replica import make_env, make_policy
 from es_atari.mujoco.tasks import task
 
@@ -115,7 +115,7 @@ class MujocoEvaluationWorker:
     ) -> None:
         self.config = config
         self.env = make_env(config)
-        self.policy = make_policy(config, task(config.game), self.env)
+        self.policy = make_policy(config, task(config.game))
         self.theta = load_theta(Path(theta_path or Path(run_dir) / runlog.FINAL_THETA_FILE))
         if obstat is None:
             self.norm = read_final_norm(Path(run_dir))
@@ -145,13 +145,7 @@ class MujocoEvaluationWorker:
 
     @staticmethod
     def _result(t: MujocoEvaluationTask, out: Any) -> dict[str, Any]:
-        return {
-            "episode": t.episode,
-            "score": out.ret,
-            "env_seed": t.env_seed,
-            "steps": out.steps,
-            "truncated": out.truncated,
-        }
+        return seeded_result(t.episode, t.env_seed, out.ret, out.steps, out.truncated)
 
     def close(self) -> None:
         self.env.close()
@@ -159,24 +153,15 @@ class MujocoEvaluationWorker:
 
 def evaluation_tasks(config: Config) -> list[MujocoEvaluationTask]:
     """`evaluate.episodes` episodes, env seeds from the evaluation's own stream."""
-    rng = generator(config.seed, Stream.EVALUATION)
-    seeds = rng.integers(2**31, size=config.evaluate.episodes)
-    return [MujocoEvaluationTask(i, int(s)) for i, s in enumerate(seeds)]
+    return [MujocoEvaluationTask(i, s) for i, s in enumerate(env_seeds(config))]
 
 
 def evaluation_report(config: Config, results: list[dict[str, Any]], sha: str) -> dict[str, Any]:
     """eval.json's fields for a MuJoCo run (es_atari/evaluate.py adds the common ones)."""
     t = task(config.game)
-    with make_env(config) as env:
-        max_steps = env.max_episode_steps
+    max_steps = config.env.max_episode_steps or t.max_episode_steps
     return {
-        "game": t.name,
-        "env_id": t.env_id,
-        **score_summary(results),
-        "env_seeds": [r["env_seed"] for r in results],
-        "episode_steps": [r["steps"] for r in results],
-        "truncated": [r["truncated"] for r in results],
-        "frames": int(sum(r["steps"] for r in results)),  # MuJoCo: frames are timesteps
+        **seeded_report(t.name, t.env_id, results),  # MuJoCo: frames are timesteps
         "protocol": {
             "description": "final theta, no parameter or action noise, observations "
             "normalised by the run's final statistics (obstat_final.json), up to the env's "

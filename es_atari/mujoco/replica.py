@@ -24,30 +24,20 @@ from typing import Any
 
 import numpy as np
 
-from es_atari.core.config import Config
+from es_atari.blocks.mlp import MLP
+from es_atari.blocks.normalised import NormalisedSpec
+from es_atari.blocks.obstat import ObNorm, ObStat
+from es_atari.core.config import Config, PlayConfig
 from es_atari.core.generation import Episode
-from es_atari.core.replica import EVAL_MEMBER, MemberTask, ReplicaCore
-from es_atari.core.streams import Stream, generator
+from es_atari.core.replica import EVAL_MEMBER, ReplicaCore, RolloutTask
 from es_atari.mujoco.env import MujocoEnv, run_episode
-from es_atari.mujoco.obstat import ObNorm, ObStat
-from es_atari.mujoco.policy import MLP
 from es_atari.mujoco.tasks import ControlTask, task
 
 NO_RUN_STATE = np.zeros((0,), np.uint8)  # a checkpoint's slot for Atari's VBN batch: empty
 
 
-@dataclass(frozen=True)
-class MujocoSpec:
-    config: Config
-    run_dir: str
-    norm: ObNorm  # the observation normalisation in force: from the driver's statistics
-    resume_from: str | None = None  # a checkpoint npz: start from its state, not from the seed
-
-
-@dataclass(frozen=True)
-class MujocoTask(MemberTask):
-    step_cap: int  # env steps
-    eval_index: int = 0  # which of the generation's evaluation episodes (EVAL_MEMBER only)
+class MujocoTask(RolloutTask):
+    """A MuJoCo rollout: its env steps capped, its draws from its own stream."""
 
 
 @dataclass(frozen=True)
@@ -59,15 +49,7 @@ class MujocoResult:
     cpu_seconds: float = 0.0  # its process's CPU time on the task (time.process_time)
 
 
-def rollout_rng(seed: int, t: MujocoTask) -> np.random.Generator:
-    """A task's stream: training member m is (generation, 0, m), evaluation episode e is
-    (generation, 1, e)."""
-    if t.member == EVAL_MEMBER:
-        return generator(seed, Stream.ROLLOUT, t.generation, 1, t.eval_index)
-    return generator(seed, Stream.ROLLOUT, t.generation, 0, t.member)
-
-
-def make_env(config: Config, **make_kwargs: Any) -> MujocoEnv:
+def make_env(config: Config | PlayConfig, **make_kwargs: Any) -> MujocoEnv:
     """The run's env; `make_kwargs` go to gymnasium.make (a video's render mode and size)."""
     env = config.env
     return MujocoEnv(
@@ -78,25 +60,23 @@ def make_env(config: Config, **make_kwargs: Any) -> MujocoEnv:
     )
 
 
-def make_policy(config: Config, game: ControlTask, env: MujocoEnv | None = None) -> MLP:
-    """The run's MLP for `env` (built here if not given): the paper's 64-64 tanh network, with
-    the task's action mode unless policy.ac_bins overrides it."""
-    if env is None:
-        with MujocoEnv(game.env_id) as built:
-            return make_policy(config, game, built)
+def make_policy(config: Config | PlayConfig, game: ControlTask) -> MLP:
+    """The run's MLP, sized from the task table: the paper's 64-64 tanh network, with the task's
+    action mode unless policy.ac_bins overrides it."""
     ac_bins = config.policy.ac_bins or game.ac_bins
-    return MLP.for_env(env.ob_dim, env.ac_low, env.ac_high, ac_bins, tuple(config.policy.hidden))
+    return MLP.for_env(game.ob_dim, game.ac_low, game.ac_high, ac_bins, tuple(config.policy.hidden))
 
 
 class MujocoReplica(ReplicaCore):
     """A MuJoCo replica: the env, the MLP and the observation normalisation in force."""
 
+    env: MujocoEnv
     run_state = NO_RUN_STATE
 
-    def __init__(self, spec: MujocoSpec) -> None:
+    def __init__(self, spec: NormalisedSpec) -> None:
         cfg = self.config = spec.config
         self.env = make_env(cfg)
-        self.policy = make_policy(cfg, task(cfg.game), self.env)
+        self.policy = make_policy(cfg, task(cfg.game))
         self.norm = spec.norm
         init = None if spec.resume_from else self.policy.init(cfg.seed)
         self.start_es(cfg, init, spec.resume_from, self.policy.num_params, spec.run_dir)
@@ -110,7 +90,7 @@ class MujocoReplica(ReplicaCore):
             self.policy,
             theta,
             self.norm,
-            rollout_rng(self.config.seed, t),
+            t.rng(self.config.seed),
             self.config.policy.ac_noise_std if training else 0.0,
             t.step_cap,
             record_prob=self.config.es.calc_obstat_prob if training else 0.0,
@@ -126,17 +106,3 @@ class MujocoReplica(ReplicaCore):
         """The normalisation of the next generation, broadcast with the tell (the reference's
         master sets it after the update: es.py run_master, set_ob_stat)."""
         self.norm = shared
-
-
-# --- the statistics a run's theta goes with --------------------------------------------------
-
-
-def initial_obstat(config: Config) -> ObStat:
-    """The master's starting statistic (sum 0, sumsq and count 1e-2: es.py run_master)."""
-    with make_env(config) as env:
-        return ObStat.initial(env.ob_dim)
-
-
-def obstat_of(config: Config, kind_state: dict[str, Any] | None) -> ObStat:
-    """The driver's statistics from the kind's state (None: a fresh run's prior)."""
-    return initial_obstat(config) if kind_state is None else ObStat.from_dict(kind_state["obstat"])

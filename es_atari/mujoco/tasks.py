@@ -11,14 +11,30 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class ControlTask:
-    """One MuJoCo task: the paper's name, the gymnasium id and the action mode."""
+    """One MuJoCo task: the paper's name, the gymnasium id, the action mode, and the sizes its
+    network is built from, so that the driver sizes theta without making a simulator
+    (gymnasium's -v5 observation and action spaces, checked by tests/test_mujoco.py)."""
 
     name: str
     env_id: str
     ac_bins: str  # the reference's policy arg: "continuous:" or "uniform:10"
+    ob_dim: int
+    ac_dim: int
+    ac_bound: float  # every actuator's ctrlrange is [-bound, bound] (float32 in the model)
+    max_episode_steps: int = 1000  # the -v5 ids' TimeLimit (gym -v1's too)
+
+    @property
+    def ac_low(self) -> np.ndarray:
+        return np.full(self.ac_dim, -self.ac_bound, dtype=np.float32).astype(np.float64)
+
+    @property
+    def ac_high(self) -> np.ndarray:
+        return np.full(self.ac_dim, self.ac_bound, dtype=np.float32).astype(np.float64)
 
     @property
     def slug(self) -> str:  # its run directories' name
@@ -29,13 +45,15 @@ class ControlTask:
 TASKS: dict[str, ControlTask] = {
     t.name: t
     for t in (
-        ControlTask("HalfCheetah", "HalfCheetah-v5", "continuous:"),
-        ControlTask("Hopper", "Hopper-v5", "uniform:10"),
-        ControlTask("Humanoid", "Humanoid-v5", "continuous:"),
-        ControlTask("InvertedDoublePendulum", "InvertedDoublePendulum-v5", "continuous:"),
-        ControlTask("InvertedPendulum", "InvertedPendulum-v5", "continuous:"),
-        ControlTask("Swimmer", "Swimmer-v5", "uniform:10"),
-        ControlTask("Walker2d", "Walker2d-v5", "continuous:"),
+        ControlTask("HalfCheetah", "HalfCheetah-v5", "continuous:", 17, 6, 1.0),
+        ControlTask("Hopper", "Hopper-v5", "uniform:10", 11, 3, 1.0),
+        ControlTask("Humanoid", "Humanoid-v5", "continuous:", 348, 17, 0.4),
+        ControlTask(
+            "InvertedDoublePendulum", "InvertedDoublePendulum-v5", "continuous:", 9, 1, 1.0
+        ),
+        ControlTask("InvertedPendulum", "InvertedPendulum-v5", "continuous:", 4, 1, 3.0),
+        ControlTask("Swimmer", "Swimmer-v5", "uniform:10", 8, 2, 1.0),
+        ControlTask("Walker2d", "Walker2d-v5", "continuous:", 17, 6, 1.0),
     )
 }
 

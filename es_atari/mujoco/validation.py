@@ -3,10 +3,10 @@ reference's batch rule; the rules every kind shares are es_atari/core/validation
 
 from __future__ import annotations
 
+from es_atari.blocks.mlp import parse_ac_bins
 from es_atari.core.config import Config
 from es_atari.core.validation import Checks
 from es_atari.mujoco.config import MUJOCO
-from es_atari.mujoco.policy import parse_ac_bins
 from es_atari.mujoco.tasks import ControlTask
 
 

@@ -7,13 +7,20 @@
 name: ray
 address: null        # null: start a local Ray and shut it down at the end; auto: the cluster
                      # `ray start` made on this machine; host:port (the head's GCS); ray://host:10001
-actors: null         # null: the cluster's CPUs / cpus_per_actor
+# How long joining the cluster may take: an address that does not answer by then is refused in
+# one line naming it (a TCP probe first, then ray.init); Ctrl-C and SIGTERM stop it at once.
+connect_timeout_s: 30
+actors: null         # null: as many as the nodes hold, each node's CPUs counted apart
 cpus_per_actor: 1    # one emulator and one thread per actor, as a pool worker
 # 1: one replica per actor, the driver dealing every actor ranges of tasks. k > 1: each actor a
 # process pool of k replicas (k x cpus_per_actor CPUs), dealt one equal share of a generation's
 # tasks, which its pool deals to its replicas; a node's CPUs for k makes it a dealer per machine
 # (docs/scaling.md, "A pool per node").
 replicas_per_actor: 1
+# Nodes whose CPUs an actor's do not divide (nodes of 1 and 3 CPUs, actors of 2): fit places the
+# actors that fit and says in a line which CPUs stay idle; all refuses such a cluster in one
+# line naming each node's CPUs. More actors than fit (backend.actors) are refused either way.
+placement: fit
 # An actor that dies (its process, or its node) is replaced as a pool worker is; more deaths than
 # this in one generation stop the run with its checkpoint intact; 0: stop at the first.
 max_failures_per_generation: 3

@@ -1,9 +1,9 @@
-# The MuJoCo policy, es_atari/mujoco/policy.py. Paper §4.1 (arXiv:1703.03864) and the reference code
+# The MuJoCo policy, es_atari/blocks/mlp.py. Paper §4.1 (arXiv:1703.03864) and the reference code
 # openai/evolution-strategies-starter, es_distributed/policies.py (MujocoPolicy) and
 # es_distributed/tf_util.py (dense, normc_initializer). Fixed in the code, as in the reference:
 # tanh hidden units, feed-forward (the reference's only connection_type), no virtual batch norm
 # (paper §4.1), input clip((obs - mean) / std, -5, 5) (mlp.OB_CLIP), normc(1.0) hidden and
-# normc(0.01) output weights and zero biases (es_atari/mujoco/policy.py), and the running statistics' prior
+# normc(0.01) output weights and zero biases (es_atari/blocks/mlp.py), and the running statistics' prior
 # (sum 0, sumsq and count 1e-2) and std floor sqrt(1e-2) (obstat.py, the reference's RunningStat).
 defaults:
   - /schema/policy/mlp@_here_  # the schema: es_atari/mujoco/config.py MLPPolicyConfig

@@ -47,12 +47,23 @@ if TYPE_CHECKING:
 from es_atari.core.backends.base import (
     Backend,
     CapacityError,
+    NodeRefused,
     RemoteReplica,
+    StoppedAtStart,
     WorkerDied,
     WorkerError,
 )
 
-__all__ = ["BACKENDS", "Backend", "CapacityError", "RemoteReplica", "WorkerDied", "WorkerError"]
+__all__ = [
+    "BACKENDS",
+    "Backend",
+    "CapacityError",
+    "NodeRefused",
+    "RemoteReplica",
+    "StoppedAtStart",
+    "WorkerDied",
+    "WorkerError",
+]
 
 BACKENDS = ("serial", "pool", "ray")
 
@@ -69,6 +80,8 @@ def make_backend(
     cpus_per_worker: float = 1.0,
     deadline: Deadline | None = None,
     replicas_per_actor: int = 1,
+    connect_timeout_s: float | None = None,
+    placement: str | None = None,
 ) -> Backend:
     """`workers`: how many (ray: None is the cluster's CPUs / cpus_per_worker). max_failures 0
     stops at the first death, as a backend without recovery does."""
@@ -83,9 +96,22 @@ def make_backend(
     if name == "ray":
         from es_atari.core.backends.ray import RayBackend
 
-        placed = {"address": address, "cpus_per_worker": cpus_per_worker, "node_setup": node_setup}
-        placed["replicas_per_actor"] = replicas_per_actor
-        recovered = {"max_failures": max_failures, "restart": restart, "deadline": deadline}
+        placed: dict[str, Any] = {
+            "address": address,
+            "cpus_per_worker": cpus_per_worker,
+            "node_setup": node_setup,
+        }
+        from es_atari.core.confdir import option
+
+        ray_yaml = option("backend", "ray")  # what a tool that names neither gets
+        placed.update(replicas_per_actor=replicas_per_actor, placement=placement)
+        placed["placement"] = placement or ray_yaml["placement"]
+        placed["connect_timeout_s"] = connect_timeout_s or ray_yaml["connect_timeout_s"]
+        recovered: dict[str, Any] = {
+            "max_failures": max_failures,
+            "restart": restart,
+            "deadline": deadline,
+        }
         return RayBackend(factory, workers, **placed, **recovered)
     raise ValueError(f"backend={name!r}; valid: {', '.join(BACKENDS)}")
 

@@ -23,13 +23,27 @@ class CapacityError(WorkerError):
     failure to recover from or a run to continue."""
 
 
+class NodeRefused(CapacityError):
+    """A node cannot run the workers as it is set up (another version, a directory it does not
+    share, a cache it cannot write): the node to fix, named in the message."""
+
+
 class WorkerDied(WorkerError):
     """The worker's process (or its node) is gone; a replacement may take its place."""
 
 
-class Backend(Protocol):
-    workers: int
+class StoppedAtStart(Exception):
+    """A stop (Ctrl-C, SIGTERM) came while the backend waited to start (joining a cluster):
+    the training loop ends the run as interrupted, at once."""
 
+    def __init__(self, signum: int, what: str) -> None:
+        super().__init__(what)
+        self.signum, self.what = signum, what
+
+
+class Backend(Protocol):
+    @property
+    def workers(self) -> int: ...  # read only: ray's is a property (its live actors)
     def map(self, tasks: Sequence[Any]) -> list[Any]: ...
     def broadcast(self, method: str, *args: Any) -> list[Any]: ...
     def split(self, method: str, *args: Any) -> list[Any]: ...
@@ -47,7 +61,7 @@ class RemoteReplica(Protocol):
     def theta_sha256(self) -> str: ...
     def share_gradient(
         self, generation: int, indices: Any, returns: Any, part: int, parts: int, machine: str
-    ) -> None: ...
+    ) -> list[str]: ...  # why it could not share through memory, [] when it did
     def tell(self, generation: int, indices: Any, returns: Any, shared: Any = None) -> Any: ...
     def save_checkpoint(self, path: str) -> str: ...
     def save_theta(self, path: str) -> None: ...

@@ -132,6 +132,8 @@ class _Worker:
         self.awaiting: Replayed | None = READY  # the first reply says it is built
         self.since = time.monotonic()  # when it was last sent something (or started)
         self.silent_for: float | None = None  # set when it was killed for its silence
+        # its first task also warms it up (numba compiles, a video's GL context): timed apart
+        self.tasks_answered = 0
 
     @property
     def name(self) -> str:
@@ -261,9 +263,13 @@ class PoolBackend(Replacing):
             worker.awaiting = None
 
     def _wait_for(self, worker: _Worker) -> float:
-        """Its deadline: building a worker (torch, the table, a checkpoint) takes the first."""
-        deadline = self._deadline.seconds()
-        return max(deadline, self._deadline.first) if worker.awaiting is READY else deadline
+        """Its deadline: building a worker (torch, the table, a checkpoint) and its first task
+        take the first; a replayed broadcast its method's; a task a task's."""
+        if worker.awaiting is READY:
+            return max(self._deadline.seconds(), self._deadline.first)
+        if worker.awaiting is None and not worker.tasks_answered and self._deadline.fixed is None:
+            return max(self._deadline.seconds(), self._deadline.first)  # its warm-up as well
+        return self._deadline.seconds(worker.awaiting.method if worker.awaiting else "task")
 
     def _join(self, slot: int) -> None:
         """Wait until the worker in `slot` has joined, replacing it while it dies."""
@@ -280,7 +286,7 @@ class PoolBackend(Replacing):
             worker = self._workers[slot]
             try:
                 worker.send(msg)
-                return worker.recv(self._deadline.seconds())
+                return worker.recv(self._deadline.seconds(_phase(msg)))
             except WorkerDied as e:
                 self._replace(slot, e, 0)
 
@@ -315,14 +321,16 @@ class PoolBackend(Replacing):
                     w.overdue(self._wait_for(w))
                 continue
             for conn in ready:
-                slot = conns[conn]  # type: ignore[index]
+                slot = conns[conn]
                 worker = self._workers[slot]
                 try:
                     if worker.joining:
                         self._advance(worker)
                     else:
                         results[busy[slot]] = worker.recv()
-                        self._deadline.timed(time.monotonic() - worker.since)
+                        if worker.tasks_answered:  # a first task's warm-up is not its length
+                            self._deadline.timed(time.monotonic() - worker.since)
+                        worker.tasks_answered += 1
                         del busy[slot]
                 except WorkerDied as e:
                     lost = slot in busy
@@ -360,8 +368,9 @@ class PoolBackend(Replacing):
             if slot in sent:
                 try:
                     worker = self._workers[slot]
-                    answers.append(worker.recv(self._deadline.seconds()))
-                    self._deadline.timed(time.monotonic() - worker.since)
+                    phase = _phase(messages[slot])
+                    answers.append(worker.recv(self._deadline.seconds(phase)))
+                    self._deadline.timed(time.monotonic() - worker.since, phase)
                     continue
                 except WorkerDied as e:
                     self._replace(slot, e, 0)
@@ -379,3 +388,8 @@ class PoolBackend(Replacing):
             worker.stop()
         for worker in self._workers:
             worker.reap()
+
+
+def _phase(msg: tuple[Any, ...]) -> str:
+    """The deadline's phase of a message: a call's method, else a task."""
+    return str(msg[1]) if msg[0] == "call" else "task"

@@ -3,10 +3,9 @@ Ray actor (Moritz et al. 2018, "Ray: A Distributed Framework for Emerging AI App
 OSDI; actors are stateful workers whose methods run one at a time, in the order a caller
 submitted them). The cluster itself (joining it, the nodes and their set-up) is ray_cluster.py.
 
-Per generation the driver deals each actor task descriptions, sends one broadcast (the returns)
-and one split (the machine's share of the gradient), and gets back scalar results: the same
-messages as the process pool, pickled by hand so that their bytes are counted the same way
-(Ray's own framing is not counted, as the pool does not count the pipe's).
+Per generation the driver deals each actor task descriptions, sends one broadcast (the returns) and
+one split (the machine's share of the gradient), and gets back scalar results, pickled by hand so
+that their bytes are counted as the pool's (Ray's own framing is not counted).
 
 * `map` deals contiguous ranges of tasks, one Ray call each, up to IN_FLIGHT calls queued per
   actor so that an actor never waits a round trip for work, each range at most (tasks not dealt
@@ -15,37 +14,45 @@ messages as the process pool, pickled by hand so that their bytes are counted th
 * `broadcast` and `split` put their message in the object store once and pass it by reference;
   their answers, like a range's, are taken as they come (`ray.wait` with the deadline), never by
   a blocking get per actor. A split numbers the actors of each node (its machine) 0..k-1.
-* A deadline per call (per task for a range): an actor silent past it is killed and counts dead.
+* A deadline per call from the run's answers in its phase (task, start, split, tell,
+  checkpoint: recovery.Deadline; n tasks' for a range of n): an actor silent past it is killed
+  and counts dead; a replacement not started within it is dropped (`_unplaced`).
 
 An actor that dies (its process killed or out of memory) is replaced as a pool worker is
 (es_atari/core/backends/recovery.py): Ray restarts nothing by itself (max_restarts=0), as a
 restarted actor would come back at the seed's theta. The replacement's replay is queued right
-behind its construction and its first task behind the replay (an actor runs its calls in
-order), and its replayed answers are checked before any result of it is used. A lost node (its
-actors dead at once, the node no longer alive) is one failure: its actors are dropped, their
-tasks dealt again, and the run goes on with the nodes left; new actors are placed, replaying,
-when free CPUs return. An actor that is unavailable for a while (ActorUnavailableError) has a
-call that leaves it as it was sent again; a broadcast is not (see `_result`).
+behind its construction and its first task behind the replay (an actor runs its calls in order),
+and its replayed answers are checked before any result of it is used. A lost node (its actors dead
+at once) is one failure: its actors are dropped, their tasks dealt again, and the run goes on with
+the nodes left, placing new actors when free CPUs return. A call to an actor unavailable for a
+while (ActorUnavailableError) that leaves it as it was is sent again; a broadcast is not.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import pickle
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
+
+# A Ray call with no Ray connected starts or joins one (ray/_private/auto_init_hook.py)
+os.environ.setdefault("RAY_ENABLE_AUTO_CONNECT", "0")
 
 import ray
 from ray.exceptions import ActorUnavailableError, RayActorError, RayTaskError
 
-from es_atari.core.backends import WorkerDied, WorkerError
+from es_atari.core.backends import WorkerDied, WorkerError, ray_connect
 from es_atari.core.backends import ray_cluster as cluster
 from es_atari.core.backends.ray_actor import Shell, dumps, pooled
-from es_atari.core.backends.recovery import Deadline, Recovery, Replacing, Replayed, Restart
+from es_atari.core.backends.ray_slots import Call as _Call
+from es_atari.core.backends.ray_slots import Slot as _Slot
+from es_atari.core.backends.ray_slots import Unavailable as _Unavailable
+from es_atari.core.backends.ray_slots import kill as _kill
+from es_atari.core.backends.recovery import Deadline, Recovery, Replacing, Restart
 from es_atari.core.threads import THREAD_ENV
 
 log = logging.getLogger("es_atari")
@@ -54,37 +61,6 @@ IN_FLIGHT = 2  # calls of a `map` queued per actor
 CHUNKS = 4  # a range is at most (tasks not dealt yet) / (CHUNKS * actors)
 CLOSE_S = 5.0  # how long close() waits for the actors to close their workers
 BACKOFF_S = (0.1, 2.0)  # the first and the longest pause before an unavailable call goes again
-
-
-@dataclass(eq=False)
-class _Slot:
-    index: int
-    handle: Any
-    where: Any  # its first call's ref, answered once it has started
-    name: str = ""
-    node: str = ""
-    ip: str = ""
-    bytes: int = 0
-    unchecked: list[tuple[Any, Replayed]] = field(default_factory=list)  # replayed, not yet read
-    queue: deque[_Call] = field(default_factory=deque)  # its calls in flight, in order
-    silent_for: float | None = None  # set when it was killed for its silence
-    unavailable: float | None = None  # since when its calls fail as unavailable
-    started: bool = False  # it has been built, its node set up (see _started)
-    after: _Slot | None = None  # the dead actor it replaces (its node may be lost yet)
-
-
-@dataclass(eq=False)
-class _Call:
-    slot: _Slot
-    ref: Any
-    args: tuple[Any, ...]  # what was sent, to send again
-    lo: int = 0  # a map's tasks [lo, hi); _to_all's: the slot's place, lo
-    hi: int = 1
-    clock: float | None = None  # when its actor took it up (None: queued behind another)
-
-
-class _Unavailable(Exception):
-    """An idempotent call failed as unavailable: send it again."""
 
 
 class RayBackend(Replacing):
@@ -102,6 +78,8 @@ class RayBackend(Replacing):
         restart: Restart | None = None,
         deadline: Deadline | None = None,
         replicas_per_actor: int = 1,
+        connect_timeout_s: float,
+        placement: str,
     ) -> None:
         self._deadline, self._started_ray = deadline or Deadline(), False
         self._slots: list[_Slot] = []
@@ -112,15 +90,18 @@ class RayBackend(Replacing):
             factory, restart = pooled(factory, restart, replicas_per_actor, max_failures, deadline)
         self._recovery = Recovery(factory, max_failures, restart)
         try:
-            self._started_ray = cluster.connect(address)
-            self._asked = self._next_index = cluster.actor_count(workers, self._cpus)
-            cluster.set_up(node_setup, cluster.live_nodes(), self._nodes)
+            self._started_ray = ray_connect.connect(address, connect_timeout_s)
+            self._asked = self._next_index = cluster.actor_count(
+                workers, self._cpus, replicas_per_actor, placement
+            )
+            cluster.set_up(node_setup, cluster.live_nodes(), self._nodes, self._deadline.first)
             self._slots = [self._launch(i, factory) for i in range(self._asked)]
             for slot in list(self._slots):
                 try:
                     self._settle(slot)
                 except WorkerDied as e:
                     self._lose(slot, e, 0)
+            cluster.say_placed([s.ip for s in self._slots], self._per_actor)
         except BaseException:
             self.close()
             raise
@@ -136,7 +117,8 @@ class RayBackend(Replacing):
         env = {"env_vars": dict.fromkeys(THREAD_ENV, "1")}  # 1 BLAS thread, before numpy loads
         once = {"max_restarts": 0, "max_task_retries": 0, "scheduling_strategy": "SPREAD"}
         shell = ray.remote(Shell).options(num_cpus=self._cpus, runtime_env=env, **once)
-        actor = shell.remote(factory)
+        # Any: Ray's handle type has no .remote without @ray.method (as _Slot.handle)
+        actor: Any = shell.remote(factory)
         slot = _Slot(index, actor, actor.where.remote(), name=f"actor {index}")
         for call in replay:
             message = dumps((call.method, *call.args))
@@ -146,9 +128,10 @@ class RayBackend(Replacing):
 
     def _settle(self, slot: _Slot) -> None:
         """Wait for one of the first actors to start (a replacement is not waited for)."""
-        if not ray.wait([slot.where], timeout=cluster.START_TIMEOUT_S)[0]:
+        if not ray.wait([slot.where], timeout=self._deadline.first)[0]:
             raise WorkerError(
-                f"{slot.name} did not start in {cluster.START_TIMEOUT_S:.0f} s (no free CPU?)"
+                f"{slot.name} did not start in {self._deadline.first:g} s "
+                "(backend.deadline_first_s)"
             )
         self._started(slot)
 
@@ -164,45 +147,47 @@ class RayBackend(Replacing):
         if slot.started:
             return
         try:
-            node, ip, pid = ray.get(slot.where)
+            node, ip, pid, failed = ray.get(slot.where)
         except (RayActorError, RayTaskError) as e:
             raise self._error(slot, e) from None
         slot.name, slot.node, slot.ip = f"actor {slot.index} (pid {pid} on {ip})", node, ip
-        cluster.set_up(self._node_setup, [(node, ip)], self._nodes)
+        if failed:
+            raise cluster.unbuilt(ip, slot.name, failed)
+        cluster.set_up(self._node_setup, [(node, ip)], self._nodes, self._deadline.first)
+        log.info("%s started: node %s", slot.name, node[:12])
+        self._deadline.timed(time.monotonic() - slot.launched, "start")
         slot.started = True
 
     def _error(self, slot: _Slot, e: Exception) -> WorkerError:
-        if (silent := slot.silent_for) is not None:
-            why = "past the deadline, backend.deadline_s"
-            return WorkerDied(f"{slot.name} was silent for {silent:.0f} s ({why}): killed as hung")
-        if isinstance(e, RayActorError) and not e.actor_init_failed:
-            how = "unavailable, taken for dead" if isinstance(e, ActorUnavailableError) else "died"
-            return WorkerDied(f"{slot.name} {how}: {cluster.death(e)}")
-        cause = e.cause if isinstance(e, RayTaskError) else e
-        summary = f"{type(cause).__name__}: {cause}".splitlines()[0]
-        return WorkerError(f"{slot.name} failed: {summary}", str(e))
+        return cluster.error_of(slot.name, slot.silent_for, e)
 
     def _send(self, slot: _Slot, method: str, args: tuple[Any, ...], size: int, **kw: Any) -> None:
         slot.bytes += size
         call = _Call(slot, getattr(slot.handle, method).remote(*args), args, **kw)
         call.clock = None if slot.queue else time.monotonic()
+        call.timed = slot.started and not slot.unchecked
         slot.queue.append(call)
+
+    def _allowed(self, c: _Call) -> float:
+        """How long `c` may take once its actor took it up: a few median answers of its phase
+        (n tasks: n of a task's; a node pool one task per replica more, for its own deadline
+        inside), the phase's first untimed; an actor not built yet its start and replay too."""
+        d = self._deadline
+        more = self._per_actor if self._pooled and c.phase == "task" else 0
+        seconds = d.seconds(c.phase) * (c.hi - c.lo + more) if d.known(c.phase) else d.first
+        if not c.slot.started:
+            seconds += d.seconds("start") if d.known("start") else d.first
+        return seconds + sum(d.seconds(r.method) for _, r in c.slot.unchecked)
 
     def _next(self) -> _Call | None:
         """The first call in flight to end; None past the nearest deadline (then overdue)."""
         calls = {c.ref: c for s in self._slots for c in s.queue}
-        limit, first, now = self._deadline.seconds(), self._deadline.first, time.monotonic()
-
-        tasks_more = int(self._pooled)  # a node pool gets one deadline more: its own acts first
-
-        def allowed(c: _Call) -> float:  # a call to a starting actor waits for its start too
-            return (limit if c.slot.started else max(limit, first)) * (c.hi - c.lo + tasks_more)
-
-        timed = [c for c in calls.values() if c.clock is not None]
-        due = min((c.clock + allowed(c) for c in timed), default=now + limit)
+        now, allowed = time.monotonic(), self._allowed
+        timed = [(c, c.clock) for c in calls.values() if c.clock is not None]  # clock narrowed
+        due = min((clock + allowed(c) for c, clock in timed), default=now + self._deadline.first)
         ready, _ = ray.wait(list(calls), num_returns=1, timeout=max(0.0, due - now))
-        for c in [] if ready else timed:
-            if (silent := time.monotonic() - c.clock) > allowed(c):
+        for c, clock in [] if ready else timed:
+            if (silent := time.monotonic() - clock) > allowed(c):
                 _kill(c.slot, silent)
         return calls[ready[0]] if ready else None
 
@@ -226,13 +211,13 @@ class RayBackend(Replacing):
         except (RayActorError, RayTaskError) as e:
             if isinstance(e, ActorUnavailableError) and retry and not slot.unchecked:
                 since = slot.unavailable = slot.unavailable or now
-                if slot.silent_for is None and now - since <= self._deadline.seconds():
+                if slot.silent_for is None and now - since <= self._deadline.seconds(call.phase):
                     time.sleep(min(BACKOFF_S[1], max(BACKOFF_S[0], 2 * (now - since))))
                     raise _Unavailable from None
                 _kill(slot, slot.silent_for or now - since)
             raise self._error(slot, e) from None
-        if call.clock is not None:
-            self._deadline.timed((now - call.clock) / (call.hi - call.lo))
+        if call.clock is not None and call.timed:  # not a replacement's build and replay
+            self._deadline.timed((now - call.clock) / (call.hi - call.lo), call.phase)
         slot.bytes, slot.unavailable = slot.bytes + len(data), None
         return pickle.loads(data)
 
@@ -241,16 +226,18 @@ class RayBackend(Replacing):
         go on meanwhile); None: its node is gone (see _drop)."""
         dead = slot if slot.started or slot.after is None else slot.after
         if slot is not dead and not cluster.alive(dead.node):
-            return self._drop(slot, dead, error)  # placed on the lost node: counted already
+            self._drop(slot, dead, error)  # placed on the lost node: counted already
+            return None
+        if not slot.started and slot.after is not None and slot.silent_for is not None:
+            self._unplaced(slot)  # a replacement not up in its deadline: counted already
+            return None
         self._recovery.lost(error)  # raises past the budget
         _kill(slot)
         if slot.node and not cluster.alive(slot.node):
-            return self._drop(slot, slot, error)
+            self._drop(slot, slot, error)
+            return None
         new = self._launch(slot.index)
-        new.bytes, new.after = (
-            new.bytes + slot.bytes,
-            dead,
-        )  # the slot's traffic, whoever carried it
+        new.bytes, new.after = new.bytes + slot.bytes, dead  # the slot's traffic, all of it
         self._slots[self._slots.index(slot)] = new
         self._recovery.announce(error, lost_tasks, new.name)
         return new
@@ -268,6 +255,23 @@ class RayBackend(Replacing):
             f"node {dead.ip} lost with its {len(gone)} actor(s) ({error}); going on with "
             f"{len(self._slots)} actor(s) on {nodes} node(s); replicas placed again when CPUs "
             f"return (failure {self._recovery.failures} of at most {budget} this generation)"
+        )
+
+    def _unplaced(self, slot: _Slot) -> None:
+        """A replacement that did not start within its deadline (no free CPU on a live node, or
+        its build stuck): dropped, as a lost node's actors are; its work goes to the others."""
+        _kill(slot)
+        self._slots = [s for s in self._slots if s is not slot]
+        if not self._slots:
+            raise WorkerError(
+                f"{slot.name} did not start in {slot.silent_for:.0f} s, no actor left"
+            )
+        log.warning(
+            "%s did not start in %.0f s (no free CPU on a live node?): dropped, its work dealt to "
+            "the %d actor(s) left; placed again when CPUs return",
+            slot.name,
+            slot.silent_for or 0.0,
+            len(self._slots),
         )
 
     def _grow(self) -> None:
@@ -324,14 +328,19 @@ class RayBackend(Replacing):
 
     def _await_start(self) -> None:
         starting = [slot.where for slot in self._slots if not slot.started]
-        if not ray.wait(starting, num_returns=1, timeout=cluster.START_TIMEOUT_S)[0]:
-            raise WorkerError(f"no actor started in {cluster.START_TIMEOUT_S:.0f} s (no free CPU?)")
+        if not ray.wait(starting, num_returns=1, timeout=self._deadline.first)[0]:
+            raise WorkerError(
+                f"no actor started in {self._deadline.first:g} s (backend.deadline_first_s)"
+            )
 
-    def _to_all(self, sends: dict[_Slot, tuple[Any, ...]], size: int, retry: bool) -> list[Any]:
+    def _to_all(
+        self, sends: dict[_Slot, tuple[Any, ...]], size: int, retry: bool, phase: str
+    ) -> list[Any]:
         """`call(*sends[slot])` on each slot at once (again on a replacement); the answers."""
         answers: dict[int, Any] = {}
+        slot: _Slot | None  # None: lost with its node, nothing to send again
         for i, (slot, args) in enumerate(sends.items()):
-            self._send(slot, "call", args, size, lo=i, hi=i + 1)
+            self._send(slot, "call", args, size, lo=i, hi=i + 1, phase=phase)
         while any(s.queue for s in self._slots):
             if (call := self._next()) is None:
                 continue
@@ -339,16 +348,17 @@ class RayBackend(Replacing):
                 answers[call.lo] = self._result(call, retry)
                 continue
             except _Unavailable:
-                slot: _Slot | None = call.slot
+                slot = call.slot
             except WorkerDied as e:
                 slot = self._lose(call.slot, e, 0)  # a broadcast's replays the ones before it
             if slot is not None:
-                self._send(slot, "call", call.args, size, lo=call.lo, hi=call.hi)
+                self._send(slot, "call", call.args, size, lo=call.lo, hi=call.hi, phase=phase)
         return [answers[i] for i in sorted(answers)]
 
     def broadcast(self, method: str, *args: Any) -> list[Any]:
         message = dumps((method, *args))
-        answers = self._to_all(dict.fromkeys(self._slots, (ray.put(message),)), len(message), False)
+        sends = dict.fromkeys(self._slots, (ray.put(message),))
+        answers = self._to_all(sends, len(message), False, method)
         self._recovery.broadcasted(method, args, answers[0])
         return answers
 
@@ -360,22 +370,26 @@ class RayBackend(Replacing):
             slot: (payload, nodes[:i].count(slot.node), nodes.count(slot.node), slot.node)
             for i, slot in enumerate(self._slots)
         }
-        return self._to_all(sends, len(message), True)
+        return self._to_all(sends, len(message), True, method)
 
     def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:
         # a node pool: its replica 0 answers, and the other pools are told after
         message = dumps(("call_first", method, *args) if self._pooled else (method, *args))
-        while not (answer := self._to_all({self._slots[0]: (message,)}, len(message), True)):
+        while not (
+            answer := self._to_all({self._slots[0]: (message,)}, len(message), True, method)
+        ):
             pass  # worker 0 was lost with its node: the next is worker 0 now
         if self._pooled and len(self._slots) > 1:
             told = dumps(("restart_from", method, *args))
-            self._to_all(dict.fromkeys(self._slots[1:], (told,)), len(told), True)
+            self._to_all(dict.fromkeys(self._slots[1:], (told,)), len(told), True, "restart_from")
         return answer[0]
 
     def _channels(self) -> list[Any]:
         return self._slots
 
     def close(self) -> None:
+        if not ray.is_initialized():  # never connected: a Ray call here would start one
+            return
         with contextlib.suppress(Exception):  # let each close its worker (its /dev/shm file)
             closing = [s.handle.close.remote() for s in self._slots if s.started]
             ray.wait(closing, num_returns=len(closing), timeout=CLOSE_S)
@@ -384,9 +398,3 @@ class RayBackend(Replacing):
         if self._started_ray:
             ray.shutdown()
             self._started_ray = False
-
-
-def _kill(slot: _Slot, silent_for: float | None = None) -> None:  # silent past its deadline
-    slot.silent_for = slot.silent_for if silent_for is None else silent_for
-    with contextlib.suppress(Exception):
-        ray.kill(slot.handle, no_restart=True)

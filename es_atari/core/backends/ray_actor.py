@@ -37,10 +37,19 @@ class Shell:
     def __init__(self, factory: Callable[[], Any]) -> None:
         signal.signal(signal.SIGUSR2, signal.SIG_IGN)  # Slurm's warning is for the driver
         pin_threads()
-        self.worker = factory()
+        # A worker that cannot be built here (a run directory this node does not share, a
+        # package missing) is said by `where` in one line: Ray would report the actor dead,
+        # its cause only in the node's own logs.
+        self.failed = ""
+        try:
+            self.worker = factory()
+        except Exception as e:
+            self.worker, self.failed = None, " ".join(f"{type(e).__name__}: {e}".split())[:400]
 
-    def where(self) -> tuple[str, str, int]:
-        return ray.get_runtime_context().get_node_id(), ray.util.get_node_ip_address(), os.getpid()
+    def where(self) -> tuple[str, str, int, str]:
+        """(node id, ip, pid, why its worker could not be built or "")."""
+        context = ray.get_runtime_context()
+        return context.get_node_id(), ray.util.get_node_ip_address(), os.getpid(), self.failed
 
     def run_chunk(self, tasks: bytes) -> bytes:
         """(the results in task order, the worker's own failures since the last chunk, and
@@ -86,10 +95,11 @@ class NodePool:
         lines, self.said.lines = self.said.lines, []
         return results, self.pool.failures(), lines
 
-    def share_gradient(self, *args: Any) -> None:
+    def share_gradient(self, *args: Any) -> list[str]:
         """The driver's split names this actor's place on its node; the pool's replicas divide
-        the gradient between them whatever it says."""
-        self.pool.split("share_gradient", *args[:-3])
+        the gradient between them whatever it says. Their reasons for not sharing in memory."""
+        answers = self.pool.split("share_gradient", *args[:-3])
+        return [reason for answer in answers for reason in (answer or [])]
 
     def call_first(self, method: str, *args: Any) -> Any:
         """Replica 0's answer (a checkpoint: the pool's replacements start from it next)."""

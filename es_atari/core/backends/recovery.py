@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import logging
 import pickle
+import statistics
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -123,29 +125,42 @@ def _configured(key: str) -> Callable[[], float]:
     return lambda: float(default("backend")[key])
 
 
+TIMED = 32  # the answers of a phase its deadline is the median of (the newest)
+
+
 @dataclass
 class Deadline:
-    """How long a worker may stay silent on a task or a call before it is taken for hung: a
-    fixed number of seconds, or `factor` times the slowest answer timed so far (at least
-    `minimum`; `first` until one is timed). Episode lengths vary by orders of magnitude between
-    kinds and budgets; the run's own answers say what is slow for it. Training passes the run's
-    backend config; what is not given (a backend built by a tool) is config.yaml's default."""
+    """How long a worker may stay silent in one phase before it is taken for hung: a fixed
+    number of seconds, or `factor` times the median of that phase's recent answers (at least
+    `minimum`; `first` until one is timed). A phase is what the answer is for: "task" (one
+    task; a range of n is allowed n of them), "start" (an actor built), or a method the driver
+    sends (share_gradient, tell, save_checkpoint), each as slow as it is, so a hung worker
+    costs a few of its phase's median answers, never the slowest thing the run did. Episode
+    lengths vary by orders of magnitude between kinds and budgets; the run's own answers say
+    what is slow for it. Only answers of a worker that was built and caught up are timed (a
+    replacement's build and replay would lengthen its first answer, and every deadline after).
+    Training passes the run's backend config; what is not given (a backend built by a tool)
+    is config.yaml's default."""
 
     fixed: float | None = None
     factor: float = field(default_factory=_configured("deadline_factor"))
     minimum: float = field(default_factory=_configured("deadline_min_s"))
     first: float = field(default_factory=_configured("deadline_first_s"))
-    slowest: float = 0.0
+    answers: dict[str, deque[float]] = field(default_factory=dict)
 
-    def seconds(self) -> float:
+    def seconds(self, phase: str = "task") -> float:
         if self.fixed is not None:
             return self.fixed
-        if self.slowest == 0.0:
+        if not (seen := self.answers.get(phase)):
             return self.first
-        return max(self.minimum, self.factor * self.slowest)
+        return max(self.minimum, self.factor * statistics.median(seen))
 
-    def timed(self, seconds: float) -> None:
-        self.slowest = max(self.slowest, seconds)
+    def known(self, phase: str = "task") -> bool:
+        """Whether `phase` has a timed answer (else its deadline is `first`, for a whole call)."""
+        return self.fixed is not None or bool(self.answers.get(phase))
+
+    def timed(self, seconds: float, phase: str = "task") -> None:
+        self.answers.setdefault(phase, deque(maxlen=TIMED)).append(seconds)
 
 
 class Replacing:

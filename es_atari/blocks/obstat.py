@@ -1,4 +1,5 @@
-"""Running observation statistics for the MuJoCo policy, exact under any merge order.
+"""Running observation statistics for an MLP policy (the paper's MuJoCo networks), exact under
+any merge order.
 
 Paper §4.1 (arXiv:1703.03864): the MuJoCo networks see normalised observations. The reference
 code, openai/evolution-strategies-starter, keeps them in ``es_distributed/es.py`` (``RunningStat``):
@@ -36,11 +37,11 @@ import math
 import operator
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from es_atari.mujoco.obstat_sums import (
+from es_atari.blocks.obstat_sums import (
     _SUM_BYTES,
     _SUMSQ_BYTES,
     Packed,
@@ -102,6 +103,12 @@ class ObStat:
     """
 
     __slots__ = ("_packed", "_sum", "_sumsq", "count")
+    # Set once, by object.__setattr__ (the class refuses attribute assignment): either the
+    # totals (`_sum`, `_sumsq`) or, until first read, their packed form (`_packed`).
+    _packed: Packed | None
+    _sum: tuple[int, ...] | None
+    _sumsq: tuple[int, ...] | None
+    count: int
 
     def __init__(self, sum: tuple[int, ...], sumsq: tuple[int, ...], count: int) -> None:
         sum, sumsq = tuple(sum), tuple(sumsq)
@@ -126,22 +133,25 @@ class ObStat:
         return out
 
     def _unpack(self) -> None:
-        raw_sum, sum_spans, raw_sumsq, sumsq_spans = self._packed  # type: ignore[misc]
+        assert self._packed is not None, "called only while the totals are packed"
+        raw_sum, sum_spans, raw_sumsq, sumsq_spans = self._packed
         object.__setattr__(self, "_sum", _unpack_totals(raw_sum, sum_spans))
         object.__setattr__(self, "_sumsq", _unpack_totals(raw_sumsq, sumsq_spans))
         object.__setattr__(self, "_packed", None)
 
+    def _totals(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        if self._sum is None or self._sumsq is None:
+            self._unpack()
+        assert self._sum is not None and self._sumsq is not None, "_unpack sets them"
+        return self._sum, self._sumsq
+
     @property
     def sum(self) -> tuple[int, ...]:
-        if self._sum is None:
-            self._unpack()
-        return self._sum  # type: ignore[return-value]
+        return self._totals()[0]
 
     @property
     def sumsq(self) -> tuple[int, ...]:
-        if self._sumsq is None:
-            self._unpack()
-        return self._sumsq  # type: ignore[return-value]
+        return self._totals()[1]
 
     def __setattr__(self, name: str, value: object) -> None:
         raise AttributeError(f"ObStat is immutable: cannot set {name!r}")
@@ -260,12 +270,40 @@ class ObStat:
         return {"sum": list(self.sum), "sumsq": list(self.sumsq), "count": self.count}
 
     @classmethod
-    def from_dict(cls, d: dict[str, object]) -> ObStat:
+    def from_dict(cls, d: dict[str, Any]) -> ObStat:
         return cls(
-            tuple(int(x) for x in d["sum"]),  # type: ignore[union-attr]
-            tuple(int(x) for x in d["sumsq"]),  # type: ignore[union-attr]
-            int(d["count"]),  # type: ignore[call-overload]
+            tuple(int(x) for x in d["sum"]),
+            tuple(int(x) for x in d["sumsq"]),
+            int(d["count"]),
         )
+
+    def record(self) -> dict[str, object]:
+        """What a run writes beside its final theta: the exact statistics (`from_record` reads
+        them back) and, for a reader, the count, mean and std they give."""
+        norm = self.normalization()
+        return {
+            "count": self.n,  # observations recorded, plus the prior 1e-2
+            "mean": norm.mean.tolist(),
+            "std": norm.std.tolist(),
+            "exact": self.to_dict(),
+        }
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> ObStat:
+        return cls.from_dict(record["exact"])
+
+    # --- as a kind's state between generations (es_atari/core/checkpoint.py DriverState) ---------
+
+    def to_state(self) -> dict[str, Any]:
+        return {STATE_KEY: self.to_dict()}
+
+    @classmethod
+    def of_state(cls, kind_state: dict[str, Any] | None, dim: int) -> ObStat:
+        """The statistics a kind's state holds; None (a fresh run): the reference's prior."""
+        return cls.initial(dim) if kind_state is None else cls.from_dict(kind_state[STATE_KEY])
+
+
+STATE_KEY = "obstat"  # under which a kind's state holds them (MuJoCo's checkpoints since 2026-12)
 
 
 def merge(base: ObStat, increments: Iterable[ObStat | None]) -> ObStat:
@@ -292,12 +330,13 @@ def merge(base: ObStat, increments: Iterable[ObStat | None]) -> ObStat:
 def _sum_packed(stats: list[ObStat], dim: int) -> ObStat:
     """The sum of packed ``ObStat``s (``_of_packed``), exactly: their bytes added per byte
     position in int64 (each below 2**8, far fewer than 2**55 increments), carried once."""
+    packs = cast("list[Packed]", [st._packed for st in stats])  # merge passes packed ones only
     totals = []
     for which, width in ((0, _SUM_BYTES), (2, _SUMSQ_BYTES)):
-        raws = [st._packed[which] for st in stats]  # type: ignore[index]
-        spans = np.stack(
-            [np.frombuffer(st._packed[which + 1], np.int32) for st in stats]  # type: ignore[index]
-        ).reshape(len(stats), -1, 2)
+        raws = [p[which] for p in packs]
+        spans = np.stack([np.frombuffer(p[which + 1], np.int32) for p in packs]).reshape(
+            len(stats), -1, 2
+        )
         if spans.shape[1] != dim:
             raise ValueError(f"cannot add a {spans.shape[1]}-dim ObStat to a {dim}-dim one")
         starts = np.cumsum([0] + [len(r) for r in raws[:-1]], dtype=np.int64)

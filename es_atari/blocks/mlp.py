@@ -1,4 +1,5 @@
-"""The MuJoCo policy of the paper: an MLP on a flat float32 theta (numpy; numba loops forward).
+"""The MLP policy of the paper's MuJoCo experiments, on a flat float32 theta (numpy; numba loops
+forward), for any kind that plays one.
 
 Paper §4.1 (arXiv:1703.03864): a multilayer perceptron with two hidden layers of 64 tanh units;
 actions discretised into 10 bins per component for Hopper and Swimmer, continuous elsewhere; no
@@ -7,7 +8,7 @@ code, openai/evolution-strategies-starter, ``es_distributed/policies.py`` (``Muj
 ``bins``) and ``es_distributed/tf_util.py`` (``dense``, ``normc_initializer``):
 
 * input ``clip((obs - ob_mean) / ob_std, -5, 5)``, the running statistics of
-  ``es_atari.mujoco.obstat``;
+  ``es_atari.blocks.obstat``;
 * hidden layers ``tanh(x @ W + b)``; weights normc-initialised with scale 1.0, biases zero;
 * continuous actions: a linear output layer (normc scale 0.01), nothing squashes or clips it;
 * ``uniform:K`` actions: the output layer gives ``ac_dim * K`` logits (normc 0.01), read as
@@ -39,7 +40,7 @@ from itertools import pairwise
 import numpy as np
 from numba import njit
 
-from es_atari.mujoco.obstat import ObNorm
+from es_atari.blocks.obstat import ObNorm
 
 OB_CLIP = 5.0  # reference: tf.clip_by_value((o - ob_mean) / ob_std, -5.0, 5.0)
 HIDDEN_INIT_STD = 1.0  # reference: U.normc_initializer(1.0) for the hidden layers

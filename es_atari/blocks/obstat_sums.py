@@ -1,4 +1,4 @@
-"""The exact sums of es_atari/mujoco/obstat.py in numba: a rollout's column sums and sums of
+"""The exact sums of es_atari/blocks/obstat.py in numba: a rollout's column sums and sums of
 squares as fixed-point integers (``_pack_columns``, packed as bytes), and the sum of many packed
 increments at once (``_add_packed_kernel``, ``_carry_bytes``). Integer arithmetic only, so every
 result is exact; ``ObStat`` turns the bytes into Python integers.
