@@ -10,3 +10,4 @@ from es_atari.core.kinds import register
 # A saved config without env.kind is Atari's: every run before MuJoCo was.
 register("atari", "es_atari.atari.kind:ATARI", default=True)
 register("mujoco", "es_atari.mujoco.kind:MUJOCO")
+register("classic", "es_atari.classic.kind:CLASSIC_KIND")
