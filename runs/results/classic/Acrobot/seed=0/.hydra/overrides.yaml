@@ -1,0 +1,3 @@
+- kind=classic
+- game=Acrobot
+- seed=0

@@ -1,0 +1,3 @@
+- kind=classic
+- game=CartPole
+- seed=0

@@ -1,0 +1,3 @@
+- kind=classic
+- game=Pendulum
+- seed=0
