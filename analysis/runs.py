@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import time
 from dataclasses import dataclass, field
@@ -132,11 +133,19 @@ def _config_in_force(path: Path) -> Path:
     return resumed[-1] if resumed else path / CONFIG_DIR / CONFIG_FILE
 
 
+def read_whole_rows(path: Path) -> pd.DataFrame:
+    """progress.csv's rows that end in a line end: the writer appends a row in one write, and a
+    row a crash cut short (no line end) is no row (docs/run-logs.md)."""
+    text = path.read_text(encoding="utf-8", errors="replace")
+    whole = text[: text.rfind("\n") + 1]
+    return pd.read_csv(io.StringIO(whole), dtype={"theta_sha256": str})
+
+
 def load_run(path: Path) -> Run:
     config = yaml.safe_load(_config_in_force(path).read_text()) or {}
     status = _read_json(path / STATUS_FILE) or {}
     try:
-        progress = pd.read_csv(path / PROGRESS_FILE, dtype={"theta_sha256": str})
+        progress = read_whole_rows(path / PROGRESS_FILE)
     except (FileNotFoundError, pd.errors.EmptyDataError):
         progress = pd.DataFrame(
             columns=["generation", "frames", "wall_s", "eval_return_mean", "pop_return_mean"]

@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
             share = len(episodes) / u["population"]
             full = u["gradient_1_s"] * share + u["adam_1_s"]
             update = Update(full, u["adam_1_s"], u["contention"])
-            total += simulate(layout_for(cpus), costs, update, episodes, "after", True)[
+            total += simulate("after", layout_for(cpus), costs, update, episodes, dealers=True)[
                 "seconds_per_generation"
             ]
         hours[cpus] = total / 3600

@@ -23,27 +23,18 @@ DEALERS = "after_dealers"  # the dynamic dealer per machine (experiments/scaling
 ONE_PER_ACTOR = "after_one_replica_per_actor"  # backend.replicas_per_actor: 1, one driver
 
 
-def simulate(
-    layout: Layout,
-    costs: Costs,
-    update: Update,
-    episodes: Sequence[float],
-    design: str,
-    dealers: bool = False,
-    **tree: Any,
-) -> dict[str, Any]:
+def simulate(design: str, *workload: Any, dealers: bool = False, **tree: Any) -> dict[str, Any]:
     """One generation's row: its times, efficiency and the ideal schedule's efficiency.
+    `workload`: scaling_model.Generation's layout, costs, update and episodes (seconds each).
     `after_dealers`: dealers dealing ranges on demand (`tree`: DealerGeneration's group, feed);
     `dealers` with `after`: a dealer per machine with a static equal share."""
     if design == DEALERS:
-        model: Generation = DealerGeneration(
-            layout, costs, update, episodes, chunks=chunk_divisor(), **tree
-        )
+        model: Generation = DealerGeneration(*workload, chunks=chunk_divisor(), **tree)
     else:
-        model = Generation(layout, costs, update, episodes, design, dealers, chunk_divisor())
+        model = Generation(*workload, design, dealers, chunk_divisor())
     out: dict[str, Any] = model.run()
-    total, cpus = float(np.sum(episodes)), layout.actors
-    ideal = lpt_makespan(episodes, cpus)
+    total, cpus = float(np.sum(model.episodes)), model.layout.actors
+    ideal = lpt_makespan(model.episodes, cpus)
     gen = out["seconds_per_generation"]
     out.update(
         cpus=cpus,
@@ -80,10 +71,13 @@ def rows_for(
     for n in cpus:
         for design, label in (designs if dealers else designs | {DEALERS: DEALERS}).items():
             gens = [
-                simulate(layout_for(n), costs, update, e, design, dealers) for e in work["episodes"]
+                simulate(design, layout_for(n), costs, update, e, dealers=dealers)
+                for e in work["episodes"]
             ]
             row = {k: statistics.mean(g[k] for g in gens) for k in gens[0] if k != "design"}
-            zero = simulate(layout_for(n), Costs(), Update(), work["episodes"][0], design, dealers)
+            zero = simulate(
+                design, layout_for(n), Costs(), Update(), work["episodes"][0], dealers=dealers
+            )
             row["zero_overhead_efficiency"] = zero["efficiency"]  # every cost 0: dealing alone
             row.update(cpus=n, design=label, machines=layout_for(n).machines)
             if dealers:

@@ -61,7 +61,7 @@ def ten_thousand(
             for design, group in (("after", 0), *((sc.DEALERS, g) for g in GROUPS)):
                 pooled = design == "after"  # the backend's pool per node: a static share each
                 layout = sc.layout_for(cpus)
-                r = sc.simulate(layout, costs, upd, episodes, design, pooled, group=group)
+                r = sc.simulate(design, layout, costs, upd, episodes, dealers=pooled, group=group)
                 r.update(design=design, population=pop, group=group, levels=2 if group else 1)
                 r["dealers"] = r["machines"] if "machines" in r else sc.layout_for(cpus).machines
                 if group:
@@ -96,7 +96,7 @@ def variants(work: dict[str, Any], costs: Costs, upd: Update, game: str | None) 
         ("and asks when low (after_dealers)", {}),
         ("and a dealer per 9 machines", {"group": 9}),
     ):
-        r = sc.simulate(sc.layout_for(1440), costs, upd, work["episodes"][0], sc.DEALERS, **kw)
+        r = sc.simulate(sc.DEALERS, sc.layout_for(1440), costs, upd, work["episodes"][0], **kw)
         rows.append(r | {"variant": label, "game": game} | kw)
     return rows
 
@@ -126,7 +126,7 @@ def cost_sensitivity(works: dict[str, Any], costs_of: dict[str, tuple], cpus: in
         for scale in SCALES:
             scaled = replace(costs, **{k: getattr(costs, k) * scale for k in PER_MESSAGE})
             for design, dealers in (("after", False), ("after", True), (sc.DEALERS, False)):
-                r = sc.simulate(sc.layout_for(cpus), scaled, upd, episodes, design, dealers)
+                r = sc.simulate(design, sc.layout_for(cpus), scaled, upd, episodes, dealers=dealers)
                 label = sc.ONE_PER_ACTOR if design == "after" and not dealers else design
                 keep = ("cpus", "efficiency", "ideal_efficiency", "overhead_frac")
                 rows.append(
@@ -158,7 +158,7 @@ def episode_lengths(works: dict[str, Any], costs_of: dict[str, tuple], cpus: int
             if steps == 0
             else np.full(len(first), steps / wl.HUMANOID_STEPS_PER_S)
         )
-        r = sc.simulate(sc.layout_for(cpus), costs, upd, episodes, "after", True)
+        r = sc.simulate("after", sc.layout_for(cpus), costs, upd, episodes, dealers=True)
         mean_steps = float(np.mean(episodes) * wl.HUMANOID_STEPS_PER_S)
         rows.append(
             {k: r[k] for k in EPISODE_LENGTH_FIELDS}

@@ -74,12 +74,14 @@ def predict(
     if pools:
         layout = Layout(actors, pools, left / pools, driver_shares=True)
         update = Update(update.full_s * actors / pools, 0.0, 0.0)
-        return simulate(layout, shared, update, works, "after", True)["seconds_per_generation"]
+        return simulate("after", layout, shared, update, works, dealers=True)[
+            "seconds_per_generation"
+        ]
     layout = Layout(actors, 1, left, driver_shares=True)
     design = backend_design()
     if design == "after":  # parts of full_s / actors each: each the whole small update
         update = Update(update.full_s * actors, 0.0, 0.0)
-    return simulate(layout, shared, update, works, design)["seconds_per_generation"]
+    return simulate(design, layout, shared, update, works)["seconds_per_generation"]
 
 
 def validate(

@@ -119,19 +119,23 @@ def test_the_table1_sweep_is_six_tasks_by_three_seeds():
 
 
 class FakeBackend:
-    """Plays nothing: episode lengths are a function of the member; member m records a single
-    observation [m, -m] when m % 3 == 0. Remembers every map call."""
+    """Plays nothing: episode lengths are a function of the member (`lengths`, or 10 + m);
+    member m records a single observation [m, -m] when m % 3 == 0. Remembers every map call."""
 
     workers = 1
 
-    def __init__(self) -> None:
+    def __init__(self, lengths=None) -> None:
         self.calls: list[list] = []
+        self.lengths = lengths
 
     def map(self, tasks):
         self.calls.append(list(tasks))
         out = []
         for t in tasks:
-            steps = 50 if t.member == EVAL_MEMBER else 10 + t.member
+            if t.member == EVAL_MEMBER:
+                steps = 50
+            else:
+                steps = 10 + t.member if self.lengths is None else int(self.lengths[t.member])
             rec = t.member >= 0 and t.member % 3 == 0
             inc = (
                 ObStat.from_observations(np.array([[t.member, -t.member]], float)) if rec else None
@@ -140,7 +144,7 @@ class FakeBackend:
         return out
 
 
-def test_batch_grows_by_whole_waves_until_both_minimums_and_merges_in_task_order():
+def test_batch_is_the_shortest_prefix_of_whole_waves_meeting_both_minimums_in_one_map():
     from es_atari.mujoco.kind import play
 
     config = to_config(
@@ -155,10 +159,12 @@ def test_batch_grows_by_whole_waves_until_both_minimums_and_merges_in_task_order
     backend = FakeBackend()
     prior = ObStat.zeros(2)
     done = play(config, backend, Ask(0, np.arange(200), 1000, {"obstat": prior.to_dict()}))
-    # wave lengths 10..13 (46 steps), 14..17 (62): 108 >= 100 steps and 8 >= 6 episodes
-    assert [len(c) for c in backend.calls] == [4 + 2, 4]  # evaluation rides with wave one
-    assert [t.member for t in backend.calls[0]] == [0, 1, 2, 3, EVAL_MEMBER, EVAL_MEMBER]
+    # the minimums need 6 episodes, so one map of 8 (whole waves of 4) with the evaluation;
+    # lengths 10..13 (46 steps), 14..17 (62): 108 >= 100 steps and 8 >= 6 episodes
+    assert [len(c) for c in backend.calls] == [8 + 2]
+    assert [t.member for t in backend.calls[0]][-3:] == [7, EVAL_MEMBER, EVAL_MEMBER]
     assert done.pairs == 4 and len(done.evaluation) == 2
+    assert done.maps == 1 and done.unused_episodes == 0
     assert done.frames == done.steps == 108 + 2 * 50  # every rollout's timesteps
     assert done.eval_frames == 100
     recorded = np.array([[m, -m] for m in range(8) if m % 3 == 0], float)
@@ -174,7 +180,48 @@ def test_batch_stops_at_the_population_cap():
     backend = FakeBackend()
     kind_state = {"obstat": ObStat.zeros(2).to_dict()}
     done = play(config, backend, Ask(0, np.arange(3), 1000, kind_state))  # 3 pairs drawn
-    assert done.pairs == 3 and [len(c) for c in backend.calls] == [4 + 1, 2]
+    assert done.pairs == 3 and [len(c) for c in backend.calls] == [6 + 1]
+
+
+def _batch_in_waves(lengths, wave, episodes, timesteps):
+    """The batch rule as it was dealt before: wave after wave of `wave` members until both
+    minimums are met after a wave, or no member is left."""
+    batch = 0
+    while batch < len(lengths):
+        batch = min(batch + wave, len(lengths))
+        if batch >= episodes and sum(lengths[:batch]) >= timesteps:
+            break
+    return batch
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_few_maps_give_the_batch_that_waves_gave_and_drop_only_what_lies_beyond(seed):
+    from es_atari.mujoco.kind import play
+
+    rng = np.random.default_rng(seed)
+    wave, episodes = int(rng.choice([2, 4, 20])), int(rng.integers(2, 60))
+    timesteps = int(rng.integers(100, 20000))
+    lengths = rng.integers(5, 400, size=400) * (rng.random(400) < 0.9) + 1  # some of 1 step
+    config = to_config(
+        make_config(
+            *SMOKE,
+            f"es.wave_episodes={wave}",
+            f"es.episodes_per_batch={episodes}",
+            f"es.timesteps_per_batch={timesteps}",
+            "es.eval_episodes=1",
+        )
+    )
+    backend = FakeBackend(lengths)
+    done = play(
+        config, backend, Ask(0, np.arange(200), 1000, {"obstat": ObStat.zeros(2).to_dict()})
+    )
+    expected = _batch_in_waves(lengths, wave, episodes, timesteps)
+    assert len(done.population) == expected
+    assert [r.task.member for r in done.population] == list(range(expected))
+    played = sum(len(c) for c in backend.calls) - 1  # less the evaluation
+    assert done.unused_episodes == played - expected >= 0
+    assert done.maps == len(backend.calls) <= 4  # the waves' barriers: up to 200 here
+    assert done.frames == sum(lengths[:expected]) + 50  # the batch's and the evaluation's
 
 
 # --- end to end --------------------------------------------------------------------------------

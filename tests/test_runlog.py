@@ -41,6 +41,39 @@ def test_resume_keeps_logged_rows_byte_for_byte(tmp_path):
     assert after[3] != before[3] and after[3].startswith("2,")
 
 
+def test_a_row_is_appended_in_one_write_and_the_file_written_whole_once_a_start(tmp_path):
+    path = logged(tmp_path, 2)  # the first row wrote the file whole, the second appended
+    inode, first = path.stat().st_ino, path.read_bytes()
+    log = runlog.ProgressLog(path)
+    log.load(keep_below=2)
+    log.append(row(2))  # a start writes it whole once (a new file, renamed into place)
+    assert path.stat().st_ino != inode and path.read_bytes().startswith(first)
+    inode, before = path.stat().st_ino, path.read_bytes()
+    log.append(row(3))  # then appended: the same file, the bytes before untouched
+    assert path.stat().st_ino == inode and path.read_bytes().startswith(before)
+    assert [r["generation"] for r in runlog.read_progress(path).rows] == ["0", "1", "2", "3"]
+
+
+def test_a_cut_append_leaves_the_file_as_it_was_and_says_which_file(tmp_path, monkeypatch):
+    path = logged(tmp_path, 2)
+    before = path.read_bytes()
+    real_write = os.write
+    monkeypatch.setattr(os, "write", lambda fd, data: real_write(fd, data[: len(data) // 2]))
+    log = runlog.ProgressLog(path)
+    log.rows, log._whole = [row(0), row(1)], True  # as after two appends
+    with pytest.raises(runlog.WriteError, match=f"could not write {path}"):
+        log.append(row(2))
+    assert path.read_bytes() == before  # the half row was cut away
+
+
+def test_the_analysis_reads_no_row_a_crash_cut_short(tmp_path):
+    from analysis.runs import read_whole_rows
+
+    path = logged(tmp_path, 3)
+    path.write_bytes(path.read_bytes()[:-40])  # the last row without its end
+    assert read_whole_rows(path)["generation"].tolist() == [0, 1]
+
+
 def test_resume_refuses_missing_rows_and_foreign_columns(tmp_path):
     path = logged(tmp_path, 1)
     with pytest.raises(runlog.RunDirError, match="lacks rows before generation 2"):

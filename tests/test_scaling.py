@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_with_zero_overheads_efficiency_is_the_ideal():
     episodes = np.full(40, 0.5)
     for design in ("before", "after"):
-        row = scaling_cluster.simulate(Layout(8, 2, 4.0), Costs(), Update(), episodes, design)
+        row = scaling_cluster.simulate(design, Layout(8, 2, 4.0), Costs(), Update(), episodes)
         assert row["seconds_per_generation"] == pytest.approx(2.5)
         assert row["efficiency"] == pytest.approx(row["ideal_efficiency"]) == pytest.approx(1.0)
         assert row["overhead_frac"] == pytest.approx(0.0, abs=1e-9)
@@ -29,9 +29,9 @@ def test_per_task_overhead_makes_a_design_slower_and_chunks_help():
     episodes = np.random.default_rng(0).gamma(4.0, 0.01, size=400)
     costs = Costs(submit_s=2e-4, get_s=3e-4, wait_per_call_s=1e-6, latency_s=1e-4)
     layout = Layout(32, 2, 16.0)
-    free = scaling_cluster.simulate(layout, Costs(), Update(), episodes, "before")
-    before = scaling_cluster.simulate(layout, costs, Update(), episodes, "before")
-    after = scaling_cluster.simulate(layout, costs, Update(), episodes, "after")
+    free = scaling_cluster.simulate("before", layout, Costs(), Update(), episodes)
+    before = scaling_cluster.simulate("before", layout, costs, Update(), episodes)
+    after = scaling_cluster.simulate("after", layout, costs, Update(), episodes)
     assert before["seconds_per_generation"] > free["seconds_per_generation"]
     assert before["efficiency"] < free["efficiency"] <= free["ideal_efficiency"] + 1e-9
     assert after["seconds_per_generation"] < before["seconds_per_generation"]
@@ -41,8 +41,8 @@ def test_the_update_split_across_a_machine_is_shorter_than_every_replica_doing_i
     episodes = np.full(36, 0.1)
     update = Update(full_s=1.0, adam_s=0.01, contention=0.1)
     layout = Layout(18, 1, 18.0)
-    before = scaling_cluster.simulate(layout, Costs(), update, episodes, "before")
-    after = scaling_cluster.simulate(layout, Costs(), update, episodes, "after")
+    before = scaling_cluster.simulate("before", layout, Costs(), update, episodes)
+    after = scaling_cluster.simulate("after", layout, Costs(), update, episodes)
     assert before["update_s"] == pytest.approx(1.0 * (1 + 0.1 * 17))
     assert after["update_s"] == pytest.approx((1.0 / 18 + 0.01) * (1 + 0.1 * 17))
     assert after["seconds_per_generation"] < before["seconds_per_generation"]
@@ -50,14 +50,14 @@ def test_the_update_split_across_a_machine_is_shorter_than_every_replica_doing_i
 
 def test_dealers_with_zero_costs_deal_as_the_ideal():
     episodes = np.full(64, 0.5)  # 64 equal episodes on 16 actors, 4 machines: 2.0 s
-    row = scaling_cluster.simulate(Layout(16, 4, 4.0), Costs(), Update(), episodes, "after_dealers")
+    row = scaling_cluster.simulate("after_dealers", Layout(16, 4, 4.0), Costs(), Update(), episodes)
     assert row["seconds_per_generation"] == pytest.approx(2.0)
     assert row["efficiency"] == pytest.approx(row["ideal_efficiency"]) == pytest.approx(1.0)
-    after = scaling_cluster.simulate(Layout(16, 4, 4.0), Costs(), Update(), episodes, "after")
+    after = scaling_cluster.simulate("after", Layout(16, 4, 4.0), Costs(), Update(), episodes)
     assert row["efficiency"] == pytest.approx(after["efficiency"])  # after's zero-cost dealing
     # a second level holds ranges a machine cannot give back: at most an episode more here
     two = scaling_cluster.simulate(
-        Layout(16, 4, 4.0), Costs(), Update(), episodes, "after_dealers", group=2
+        "after_dealers", Layout(16, 4, 4.0), Costs(), Update(), episodes, group=2
     )
     assert 2.0 - 1e-9 <= two["seconds_per_generation"] <= 2.5 + 1e-9
 
@@ -67,8 +67,8 @@ def test_dealers_beat_one_driver_at_many_cpus_with_per_call_costs():
     costs = Costs(submit_s=2e-4, get_s=4e-4, wait_per_call_s=1e-7, latency_s=1e-4)
     costs = Costs(**{**costs.__dict__, "ref_submit_s": 3e-4, "bcast_get_s": 3e-4})
     layout = Layout(360, 20, 18.0)
-    one = scaling_cluster.simulate(layout, costs, Update(), episodes, "after")
-    dealers = scaling_cluster.simulate(layout, costs, Update(), episodes, "after_dealers")
+    one = scaling_cluster.simulate("after", layout, costs, Update(), episodes)
+    dealers = scaling_cluster.simulate("after_dealers", layout, costs, Update(), episodes)
     assert dealers["seconds_per_generation"] < 0.5 * one["seconds_per_generation"]
     assert dealers["driver_cpu_s"] < one["driver_cpu_s"]
     assert dealers["efficiency"] <= dealers["ideal_efficiency"] + 1e-9
@@ -98,10 +98,10 @@ def test_the_cost_sensitivity_scales_only_the_per_message_costs():
     layout = scaling_cluster.layout_for(72)
     measured = {  # at scale 1: the model with the measured costs, as the projections have it
         scaling_cluster.ONE_PER_ACTOR: scaling_cluster.simulate(
-            layout, costs, update, episodes, "after"
+            "after", layout, costs, update, episodes
         ),
-        "after": scaling_cluster.simulate(layout, costs, update, episodes, "after", True),
-        "after_dealers": scaling_cluster.simulate(layout, costs, update, episodes, "after_dealers"),
+        "after": scaling_cluster.simulate("after", layout, costs, update, episodes, dealers=True),
+        "after_dealers": scaling_cluster.simulate("after_dealers", layout, costs, update, episodes),
     }
     for r in rows:
         assert r["driver_call_s"] == pytest.approx(r["cost_scale"] * 6e-4)
@@ -110,7 +110,9 @@ def test_the_cost_sensitivity_scales_only_the_per_message_costs():
             assert r["efficiency"] == measured[r["design"]]["efficiency"]
     # with every call free but the latency and the wait, the per-message costs are gone
     free = Costs(wait_per_call_s=1e-7, latency_s=1e-4)
-    cheap = scaling_cluster.simulate(layout, free, update, episodes, "after", True)["efficiency"]
+    cheap = scaling_cluster.simulate("after", layout, free, update, episodes, dealers=True)[
+        "efficiency"
+    ]
     tenth = [r for r in rows if r["design"] == "after" and r["cost_scale"] == 0.1]
     assert abs(tenth[0]["efficiency"] - cheap) < abs(measured["after"]["efficiency"] - cheap)
 
@@ -147,20 +149,20 @@ def test_a_pool_per_machine_deals_through_its_pipes_and_still_counts_the_update(
     ray_costs = replace(ray_costs, ref_submit_s=3e-4, bcast_get_s=3e-4)
     piped = replace(ray_costs, pipe_send_s=1e-5, pipe_recv_s=1e-5, pipe_worker_s=3e-5)
     layout, update = Layout(72, 4, 18.0), Update(0.1, 0.01, 0.0)
-    by_ray = scaling_cluster.simulate(layout, ray_costs, update, episodes, "after", True)
-    by_pipes = scaling_cluster.simulate(layout, piped, update, episodes, "after", True)
+    by_ray = scaling_cluster.simulate("after", layout, ray_costs, update, episodes, dealers=True)
+    by_pipes = scaling_cluster.simulate("after", layout, piped, update, episodes, dealers=True)
     assert by_pipes["seconds_per_generation"] < by_ray["seconds_per_generation"]
     assert by_pipes["update_s"] == by_ray["update_s"] > 0  # the pool's tell has the update
     assert by_pipes["efficiency"] <= by_pipes["ideal_efficiency"] + 1e-9
     # the pipes' costs are for the pools only: one replica per actor is the same either way
-    one = scaling_cluster.simulate(layout, ray_costs, update, episodes, "after")
-    assert scaling_cluster.simulate(layout, piped, update, episodes, "after") == one
+    one = scaling_cluster.simulate("after", layout, ray_costs, update, episodes)
+    assert scaling_cluster.simulate("after", layout, piped, update, episodes) == one
 
 
 def test_shared_cores_stretch_the_episodes():
     episodes = np.full(16, 0.1)  # 1.6 s of work on 2 cores, 8 actors
     row = scaling_cluster.simulate(
-        Layout(8, 1, 2.0, driver_shares=True), Costs(), Update(), episodes, "before"
+        "before", Layout(8, 1, 2.0, driver_shares=True), Costs(), Update(), episodes
     )
     assert row["seconds_per_generation"] == pytest.approx(0.8)
 

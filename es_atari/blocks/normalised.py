@@ -55,9 +55,18 @@ class NormalisedObservations:
 
     name: str
     tasks: dict[str, Any]  # the kind's task table by name: what `resolve` lists when refusing
+    unit = "timesteps"  # a gymnasium task counts its env's steps
+    policy_files: tuple[str, ...] = (OBSTAT_FILE,)  # a theta is played with its statistics
+    # "module:function" building the kind's MLP from (config, task), its size from the table
+    policy: str
 
     # the task a name names, in any spelling the kind accepts; KeyError if none
     find_task: Callable[[str], Any]
+
+    def num_params(self, config: Config, game: Any) -> int:
+        from es_atari.core.kinds import lazy
+
+        return int(lazy(self.policy)(config, game).num_params)
 
     def resolve(self, game: str) -> Any:
         """The kind's target (`Kind.resolve`), whose `ob_dim` sizes the statistics; a

@@ -18,6 +18,7 @@ import numpy as np
 from es_atari.blocks.mlp import MLP
 from es_atari.blocks.obstat import ObNorm, ObStat
 from es_atari.classic.tasks import ClassicTask
+from es_atari.core.config import Config, PlayConfig
 
 
 def make_policy(task: ClassicTask, hidden: tuple[int, ...]) -> MLP:
@@ -26,6 +27,11 @@ def make_policy(task: ClassicTask, hidden: tuple[int, ...]) -> MLP:
         return MLP.for_env(task.ob_dim, np.array(task.ac_low), np.array(task.ac_high), None, hidden)
     ones = np.ones(task.actions)  # unused bounds: the outputs are scores, the action their argmax
     return MLP.for_env(task.ob_dim, -ones, ones, None, hidden)
+
+
+def policy_for(config: Config | PlayConfig, task: ClassicTask) -> MLP:
+    """The run's MLP for `task`: its hidden sizes from the config."""
+    return make_policy(task, tuple(config.policy.hidden))
 
 
 def make_env(task: ClassicTask, max_episode_steps: int | None) -> gymnasium.Env:

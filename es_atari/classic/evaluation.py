@@ -13,7 +13,7 @@ import numpy as np
 
 from es_atari.blocks.normalised import OBSTAT_FILE, read_final_norm
 from es_atari.blocks.obstat import ObNorm, ObStat
-from es_atari.classic.env import make_env, make_policy, run_episode
+from es_atari.classic.env import make_env, policy_for, run_episode
 from es_atari.classic.tasks import task
 from es_atari.core import strategy
 from es_atari.core.config import Config
@@ -69,7 +69,7 @@ class EvaluationWorker:
     def __init__(self, config: Config, theta_path: str, norm: ObNorm) -> None:
         self.task = task(config.game)
         self.env = make_env(self.task, config.env.max_episode_steps)
-        self.policy = make_policy(self.task, tuple(config.policy.hidden))
+        self.policy = policy_for(config, self.task)
         self.theta = load_theta(Path(theta_path))
         self.norm = norm
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from es_atari.blocks.normalised import OBSTAT_FILE, NormalisedObservations
+from es_atari.blocks.normalised import NormalisedObservations
 from es_atari.classic.config import CLASSIC, SCHEMAS
 from es_atari.classic.tasks import TASKS, ClassicTask, task
 from es_atari.core.backends import Backend
@@ -57,9 +57,7 @@ class ClassicKind(NormalisedObservations):
     name = CLASSIC
     schemas = SCHEMAS
     budgets = ("classic_smoke", "classic")  # es_atari/conf/budget/ presets for this kind
-    unit = "timesteps"
     packages = ("gymnasium",)
-    policy_files = (OBSTAT_FILE,)
     keys_added_later: ClassVar[dict[str, Any]] = {}
     play = staticmethod(play)
 
@@ -68,12 +66,7 @@ class ClassicKind(NormalisedObservations):
 
     validate = staticmethod(lazy("es_atari.classic.validation:validate"))
 
-    @staticmethod
-    def num_params(config: Config, game: ClassicTask) -> int:
-        from es_atari.classic.env import make_policy
-
-        return make_policy(game, tuple(config.policy.hidden)).num_params
-
+    policy = "es_atari.classic.env:policy_for"
     replica = "es_atari.classic.replica:ClassicReplica"
 
     @staticmethod

@@ -12,7 +12,7 @@ import numpy as np
 
 from es_atari.blocks.normalised import NormalisedSpec
 from es_atari.blocks.obstat import ObNorm, ObStat
-from es_atari.classic.env import make_env, make_policy, run_episode
+from es_atari.classic.env import make_env, policy_for, run_episode
 from es_atari.classic.tasks import task
 from es_atari.core.generation import Episode
 from es_atari.core.replica import EVAL_MEMBER, ReplicaCore, RolloutTask
@@ -37,7 +37,7 @@ class ClassicReplica(ReplicaCore):
         cfg = self.config = spec.config
         self.task = task(cfg.game)
         self.env = make_env(self.task, cfg.env.max_episode_steps)
-        self.policy = make_policy(self.task, tuple(cfg.policy.hidden))
+        self.policy = policy_for(cfg, self.task)
         self.norm = spec.norm
         init = None if spec.resume_from else self.policy.init(cfg.seed)
         self.start_es(cfg, init, spec.resume_from, self.policy.num_params, spec.run_dir)

@@ -62,6 +62,8 @@ class Generation:
     steps: int  # agent steps counted (Atari: the population's; MuJoCo: every rollout's)
     # the kind's state after this generation (checkpoint.DriverState.kind_state); None: none
     kind_state: dict[str, Any] | None = None
+    maps: int = 1  # the backend's maps (driver-wide barriers) this generation took
+    unused_episodes: int = 0  # played for this theta but beyond the batch: not in the update
 
     @classmethod
     def of(cls, generation: int, results: list[Result], population: int) -> Generation:

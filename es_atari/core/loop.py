@@ -287,6 +287,8 @@ def progress_row(
         "cpu_s": round(done.cpu_s, 3),
         "worker_failures": backend.failures(),
         "bytes_per_worker": int(np.mean(backend.traffic_bytes())),
+        "maps": done.maps,
+        "unused_episodes": done.unused_episodes,
     }
 
 

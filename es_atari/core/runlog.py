@@ -23,9 +23,12 @@ keeps the two in step.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import io
 import json
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -92,6 +95,14 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "cpu_s": "CPU seconds the workers' processes spent on this generation's episodes "
     "(time.process_time per task, so other load on the cores does not count; the driver's "
     "update and messaging excluded); empty in rows logged while the column was absent",
+    "maps": "times this generation's evaluate step dealt tasks and waited for all of them "
+    "(barriers across every worker): 1 for Atari and any batch of fixed size; a MuJoCo batch "
+    "of the reference's rule takes another only when the first fell short of the minimums; "
+    "empty in rows logged while the column was absent",
+    "unused_episodes": "training episodes played for this generation's theta beyond its batch "
+    "(a MuJoCo map dealt ahead of the rule's minimums): their CPU time is in cpu_s and "
+    "busy_frac, their timesteps are not in frames, as in the reference; 0 in rows logged "
+    "while the column was absent",
 }
 # Columns that older run directories have and this schema dropped: a resumed old run keeps
 # its logged rows (less these columns), so no run directory is refused for its age.
@@ -100,8 +111,15 @@ DROPPED_COLUMNS: tuple[str, ...] = ()
 # (worker_failures was dropped on 2026-12-15 and added back the same day: runs logged in
 # between lack it, and no worker of theirs was replaced; cpu_s came on 2026-12-24: no CPU time
 # was measured before, so those rows leave it empty; shared_fallbacks came on 2026-12-24 too:
-# no fallback was counted before).
-ADDED_COLUMNS: dict[str, str] = {"worker_failures": "0", "cpu_s": "", "shared_fallbacks": "0"}
+# no fallback was counted before; maps and unused_episodes came on 2026-12-25: MuJoCo dealt in
+# waves then, whose count was not logged, and every episode played went into the batch).
+ADDED_COLUMNS: dict[str, str] = {
+    "worker_failures": "0",
+    "cpu_s": "",
+    "shared_fallbacks": "0",
+    "maps": "",
+    "unused_episodes": "0",
+}
 
 
 class WriteError(OSError):
@@ -186,15 +204,19 @@ def leftovers(run_dir: Path) -> list[Path]:
 
 
 class ProgressLog:
-    """progress.csv, rewritten whole and renamed into place after every generation.
+    """progress.csv: written whole once a start (atomically: the kept rows of a resume, in
+    this schema), then one row appended a generation, in one write, fsynced.
 
-    Rewriting keeps every version of the file complete (a reader never sees a partial row) at a
-    cost of one small file write per generation, negligible beside a generation of Atari.
+    Rewriting the file every generation costs what the run has logged so far, each time: a
+    cost that grows with the run. An appended row is one write of a few hundred bytes; a
+    write cut short (a full disk) is truncated away before the error is raised, and a row cut
+    by a crash has no line end, which `read_progress` (a resume) and the analysis drop.
     """
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self.rows: list[dict[str, Any]] = []
+        self._whole = False  # the file holds exactly self.rows, in this schema's columns
 
     def load(self, keep_below: int) -> None:
         """Continue an existing file, keeping the rows of generations < keep_below.
@@ -217,11 +239,42 @@ class ProgressLog:
         if missing or extra:
             raise ValueError(f"progress row: missing {sorted(missing)}, unknown {sorted(extra)}")
         self.rows.append(row)
-        out = io.StringIO()
-        writer = csv.DictWriter(out, fieldnames=list(PROGRESS_COLUMNS), lineterminator="\n")
+        if self._whole:
+            append_line(self.path, _csv_rows([row], header=False))
+        else:
+            write_text(self.path, _csv_rows(self.rows, header=True))
+            self._whole = True
+
+
+def _csv_rows(rows: list[dict[str, Any]], header: bool) -> str:
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=list(PROGRESS_COLUMNS), lineterminator="\n")
+    if header:
         writer.writeheader()
-        writer.writerows(self.rows)
-        write_text(self.path, out.getvalue())
+    writer.writerows(rows)
+    return out.getvalue()
+
+
+def append_line(path: Path, text: str) -> None:
+    """`text` (whole lines) added to the end of `path` in one write and fsynced; on an error
+    the file is cut back to what it held, so no partial line stays, and a WriteError is raised."""
+    data = text.encode()
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+    except OSError as e:
+        raise WriteError(e.errno, e.strerror or str(e), str(path)) from e
+    size = os.fstat(fd).st_size
+    try:
+        written = os.write(fd, data)
+        if written != len(data):
+            raise OSError(errno.ENOSPC, f"wrote {written} of {len(data)} bytes")
+        os.fsync(fd)
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            os.ftruncate(fd, size)
+        raise WriteError(e.errno, e.strerror or str(e), str(path)) from e
+    finally:
+        os.close(fd)
 
 
 def logged_generations(run_dir: Path) -> int:

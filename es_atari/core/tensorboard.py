@@ -56,6 +56,8 @@ COLUMN_TAGS: dict[str, str] = {
     "worker_failures": "throughput/worker_failures",
     "cpu_s": "throughput/cpu_s",
     "shared_fallbacks": "throughput/shared_fallbacks",
+    "maps": "throughput/maps",
+    "unused_episodes": "throughput/unused_episodes",
     "generation": "counters/generation",
     "steps": "counters/steps",
     "episodes": "counters/episodes",

@@ -33,7 +33,7 @@ class MujocoESConfig(ESCoreConfig):
     # population: the most training episodes one batch may hold
     episodes_per_batch: int = MISSING  # a batch ends once it has at least this many episodes
     timesteps_per_batch: int = MISSING  # ... and at least this many training timesteps
-    wave_episodes: int = MISSING  # episodes dealt per wave (the batch grows by whole waves)
+    wave_episodes: int = MISSING  # a batch is a whole number of these episodes
     calc_obstat_prob: float = MISSING
     # subtracted from every step's reward of training rollouts only (ARS's `shift`, Mania et al.
     # 2018 §4.2: Humanoid's survival bonus, 5); evaluation scores the task's own reward

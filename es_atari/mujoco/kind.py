@@ -6,12 +6,19 @@ The evaluate step, `play`, is the reference's batch rule made deterministic. ES 
 (openai/evolution-strategies-starter, es_distributed/es.py) ends a batch once both at least
 `episodes_per_batch` training episodes and `timesteps_per_batch` training timesteps of the
 generation have arrived, so there which episodes a batch holds depends on which workers answer
-first. Here the generation's antithetic pairs (strategy.ask draws `es.population` / 2 noise
-indices; a batch uses the first k) are dealt in waves of `es.wave_episodes`, in member order, and
-another wave starts only while a minimum is unmet after the waves before it. A batch is then a
-function of the config and the returns alone: the same on any number of workers, and after a
-resume. The generation's evaluation episodes (unperturbed theta, no action noise) ride with the
-first wave; as in the reference they count into the run's timesteps but not into a batch's.
+first. Here a batch is the shortest prefix of the generation's members (antithetic pairs in
+member order: strategy.ask draws `es.population` / 2 noise indices) whose length is a multiple of
+`es.wave_episodes` and which meets both minimums (all members, if none does). It is a function of
+the config and the returns alone: the same on any number of workers, and after a resume.
+
+The rule needs the episodes' lengths, which only playing them gives, but not a barrier every
+`wave_episodes`: the first map deals every member the minimums are sure to need (the episode
+minimum, and the timestep minimum at the longest episode the cap allows), and a map after it,
+only when the members played so far fall short, deals what their mean length says the rest needs,
+and a tenth more. Members played beyond the batch are dropped (progress.csv `unused_episodes`);
+each map is a barrier (`maps`). The generation's evaluation episodes (unperturbed theta, no
+action noise) ride with the first map; as in the reference they count into the run's timesteps
+but not into a batch's.
 
 Observation statistics (Algorithm 2's only other shared state): each training result carries
 its rollout's increments when that rollout recorded (probability `es.calc_obstat_prob`, drawn
@@ -25,6 +32,7 @@ evaluation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -36,55 +44,78 @@ from es_atari.core.kinds import lazy
 from es_atari.core.replica import EVAL_MEMBER
 from es_atari.mujoco.config import MUJOCO as KIND_NAME
 from es_atari.mujoco.config import SCHEMAS
-from es_atari.mujoco.files import OBSTAT_FILE
 from es_atari.mujoco.tasks import TASKS, ControlTask, task
 
 if TYPE_CHECKING:
     from es_atari.mujoco.replica import MujocoResult
 
 
-def batch_full(population: list[MujocoResult], config: Config) -> bool:
-    """Both of the reference's minimums met by these training results."""
-    es = config.es
-    timesteps = sum(r.episode.steps for r in population)
-    return len(population) >= es.episodes_per_batch and timesteps >= es.timesteps_per_batch
+AHEAD = 1.1  # a later map deals its estimate of what the batch still needs, and a tenth more
+
+
+def batch_size(population: list[MujocoResult], config: Config) -> int | None:
+    """The batch these members (a prefix, in member order) hold: the shortest prefix of whole
+    `es.wave_episodes` that meets both of the reference's minimums; None: none meets them."""
+    es, steps = config.es, 0
+    for i, r in enumerate(population, start=1):
+        steps += r.episode.steps
+        whole = i % es.wave_episodes == 0
+        if whole and i >= es.episodes_per_batch and steps >= es.timesteps_per_batch:
+            return i
+    return None
+
+
+def members_to_deal(population: list[MujocoResult], cap: int, config: Config) -> int:
+    """How many members the next map deals, in whole `es.wave_episodes`: the first, what the
+    minimums need at the longest episodes `cap` allows; a later one, what they still need at the
+    mean length played so far (AHEAD more)."""
+    es, played = config.es, len(population)
+    steps_left = es.timesteps_per_batch - sum(r.episode.steps for r in population)
+    per_episode = (played and sum(r.episode.steps for r in population) / played) or cap
+    ahead = AHEAD if played else 1.0
+    need = max(es.episodes_per_batch - played, math.ceil(ahead * steps_left / per_episode), 1)
+    return -(-need // es.wave_episodes) * es.wave_episodes
 
 
 def play(config: Config, backend: Backend, ask: Ask) -> Generation:
-    """One generation's rollouts, wave by wave until the batch is full (the module docstring)."""
+    """One generation's rollouts, map by map until the batch is known (the module docstring)."""
     generation, indices, cap = ask.generation, ask.indices, ask.cap
     from es_atari.blocks.obstat import merge
     from es_atari.mujoco.replica import MujocoTask
 
     es = config.es
     evals = [MujocoTask(generation, EVAL_MEMBER, -1, cap, e) for e in range(es.eval_episodes)]
-    population: list[MujocoResult] = []
+    played: list[MujocoResult] = []
     evaluation: list[MujocoResult] = []
-    members = 2 * len(indices)
-    while len(population) < members and not batch_full(population, config):
-        start = len(population)
-        wave = [
-            MujocoTask(generation, m, int(indices[m // 2]), cap)
-            for m in range(start, min(start + es.wave_episodes, members))
-        ]
-        results = backend.map(wave + evals)  # task order, whichever worker played each
-        population += results[: len(wave)]
-        evaluation += results[len(wave) :]
-        evals = []
+    members, maps = 2 * len(indices), 0
+    while (size := batch_size(played, config)) is None and len(played) < members:
+        start = len(played)
+        stop = min(start + members_to_deal(played, cap, config), members)
+        tasks = [MujocoTask(generation, m, int(indices[m // 2]), cap) for m in range(start, stop)]
+        results = backend.map(tasks + evals)  # task order, whichever worker played each
+        played += results[: len(tasks)]
+        evaluation += results[len(tasks) :]
+        evals, maps = [], maps + 1
+    population = played[: size or members]
     stat = merge(MUJOCO.statistics(config, ask.kind_state), (r.obstat for r in population))
     done = Generation.of(generation, [*population, *evaluation], len(population))
+    unused = played[len(population) :]
     eval_steps = sum(r.episode.steps for r in evaluation)
     return replace(
         done,
         frames=done.frames + done.eval_frames,  # timesteps: every rollout (TimestepsSoFar)
         steps=done.steps + eval_steps,
         kind_state=stat.to_state(),
+        busy_s=done.busy_s + sum(r.seconds for r in unused),  # the CPUs they took
+        cpu_s=done.cpu_s + sum(r.cpu_seconds for r in unused),
+        maps=maps,
+        unused_episodes=len(unused),
     )
 
 
 class MujocoKind(NormalisedObservations):
     """The MuJoCo side of es_atari/core/kinds.py's `Kind`: the paper's MLP on gymnasium's -v5
-    tasks, the batch in fixed waves, the observation statistics."""
+    tasks, the reference's batch rule in few maps, the observation statistics."""
 
     name = KIND_NAME
     schemas = SCHEMAS
@@ -95,9 +126,7 @@ class MujocoKind(NormalisedObservations):
         "humanoid_walk",
         "humanoid_paper",
     )  # es_atari/conf/budget/ presets for MuJoCo
-    unit = "timesteps"
     packages = ("mujoco", "gymnasium")
-    policy_files = (OBSTAT_FILE,)
     keys_added_later: ClassVar[dict[str, Any]] = {
         "es.update": "openai",
         "es.top_directions": None,
@@ -110,12 +139,7 @@ class MujocoKind(NormalisedObservations):
 
     validate = staticmethod(lazy("es_atari.mujoco.validation:validate"))
 
-    @staticmethod
-    def num_params(config: Config, game: ControlTask) -> int:
-        from es_atari.mujoco.replica import make_policy
-
-        return make_policy(config, game).num_params
-
+    policy = "es_atari.mujoco.replica:make_policy"
     replica = "es_atari.mujoco.replica:MujocoReplica"
 
     @staticmethod

@@ -34,7 +34,7 @@ def validate(cfg: Config, c: Checks, target: ControlTask) -> None:
     c.even("es.population", es.population, "the most training episodes a batch may hold")
     integer("es.episodes_per_batch", es.episodes_per_batch, 1, es.population)
     integer("es.timesteps_per_batch", es.timesteps_per_batch, 1)
-    c.even("es.wave_episodes", es.wave_episodes, "whole antithetic pairs per wave")
+    c.even("es.wave_episodes", es.wave_episodes, "whole antithetic pairs: a batch holds a multiple")
     p = es.calc_obstat_prob
     number("es.calc_obstat_prob", p, "0 <= p <= 1", 0 <= p <= 1)
     number("es.reward_shift", es.reward_shift, ">= 0", es.reward_shift >= 0)

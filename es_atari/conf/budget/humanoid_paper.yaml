@@ -17,7 +17,8 @@ es:
   population: 20000          # the most episodes a batch may hold: 2x episodes_per_batch
   episodes_per_batch: 10000  # humanoid.json episodes_per_batch
   timesteps_per_batch: 100000  # humanoid.json timesteps_per_batch
-  wave_episodes: 10000       # the whole minimum in one map: on 2 cores no barrier inside it
+  wave_episodes: 10000       # a batch of 10,000 episodes (20,000 if 10,000 fall short of the
+                             # timesteps): as this run has dealt it from its start
 checkpoint:
   every: 1                   # a generation is 10,000 episodes: minutes to an hour here
   keep: 2

@@ -26,7 +26,7 @@ es:
   population: 460            # N = 230 directions, both signs
   episodes_per_batch: 460    # a batch is exactly the N pairs (ARS: one rollout each way)
   timesteps_per_batch: 1
-  wave_episodes: 460         # one map of the whole batch: no barrier inside a generation
+  wave_episodes: 460         # the batch is the 460, in one map
   sigma: 0.0075              # ARS Humanoid-v1 delta_std (nu)
   learning_rate: 0.02        # ARS Humanoid-v1 step_size (alpha)
   l2: 0.0                    # ARS has no weight decay

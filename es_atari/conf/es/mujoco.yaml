@@ -8,10 +8,10 @@ defaults:
   - _self_
 # The batch. ES run_master ends a batch once BOTH at least episodes_per_batch training episodes
 # and timesteps_per_batch training timesteps of this generation have arrived, whichever worker
-# sent them. Here tasks are dealt in waves of wave_episodes (whole antithetic pairs, member order)
-# and a new wave starts only while either minimum is unmet after the waves before it, so a batch
-# is a function of the config and the returns, never of the worker count or of timing
-# (es_atari/mujoco/kind.py). Every wave's episodes go into the update.
+# sent them. Here a batch is the shortest prefix of the members (antithetic pairs, member order),
+# in whole wave_episodes, that meets both minimums, so it is a function of the config and the
+# returns, never of the worker count or of timing; it is dealt in as few maps as the lengths
+# allow, usually one or two (es_atari/mujoco/kind.py).
 episodes_per_batch: 100      # HJ has 10000, which cannot be what Table 1 used: HalfCheetah and
                              # Swimmer episodes always last 1000 steps, so one batch would be 1e7
                              # timesteps, yet Table 3 has ES reaching levels after 1.36e5
@@ -25,9 +25,9 @@ timesteps_per_batch: 10000   # HJ has 100000 (training episodes only, as ES). Ta
                              # within reach, and HalfCheetah and Swimmer, whose episodes never
                              # end early, get the same batches either way (docs/mujoco.md,
                              # "Batch size"). budget=humanoid sets HJ's 1e5 for Humanoid
-wave_episodes: 20            # episodes dealt per wave: the batch grows by whole waves (so it
-                             # overshoots the minimums by less than one wave); a wave should hold
-                             # several episodes per worker so that none waits long at its end
+wave_episodes: 20            # a batch is a whole number of these episodes (so it overshoots
+                             # the minimums by fewer); the batches of runs that dealt a barrier
+                             # every wave_episodes, and so their parameters, stay the same
 population: 20000            # the most training episodes a batch may hold: strategy.ask draws
                              # population / 2 noise indices per generation, of which a batch uses
                              # the first. Bounds a batch of very short episodes (100,000
