@@ -14,9 +14,9 @@ the config and the returns alone: the same on any number of workers, and after a
 The rule needs the episodes' lengths, which only playing them gives, but not a barrier every
 `wave_episodes`: the first map deals every member the minimums are sure to need (the episode
 minimum, and the timestep minimum at the longest episode the cap allows), and a map after it,
-only when the members played so far fall short, deals what their mean length says the rest needs,
-and a tenth more. Members played beyond the batch are dropped (progress.csv `unused_episodes`);
-each map is a barrier (`maps`). The generation's evaluation episodes (unperturbed theta, no
+only when the members played so far fall short, deals what their mean length says the rest
+needs. Members played beyond the batch are dropped (progress.csv `unused_episodes`); each map
+is a barrier (`maps`). The generation's evaluation episodes (unperturbed theta, no
 action noise) ride with the first map; as in the reference they count into the run's timesteps
 but not into a batch's.
 
@@ -50,9 +50,6 @@ if TYPE_CHECKING:
     from es_atari.mujoco.replica import MujocoResult
 
 
-AHEAD = 1.1  # a later map deals its estimate of what the batch still needs, and a tenth more
-
-
 def batch_size(population: list[MujocoResult], config: Config) -> int | None:
     """The batch these members (a prefix, in member order) hold: the shortest prefix of whole
     `es.wave_episodes` that meets both of the reference's minimums; None: none meets them."""
@@ -68,12 +65,12 @@ def batch_size(population: list[MujocoResult], config: Config) -> int | None:
 def members_to_deal(population: list[MujocoResult], cap: int, config: Config) -> int:
     """How many members the next map deals, in whole `es.wave_episodes`: the first, what the
     minimums need at the longest episodes `cap` allows; a later one, what they still need at the
-    mean length played so far (AHEAD more)."""
+    mean length played so far (an estimate: short, and another map follows; long, and the
+    members past the batch are dropped)."""
     es, played = config.es, len(population)
     steps_left = es.timesteps_per_batch - sum(r.episode.steps for r in population)
     per_episode = (played and sum(r.episode.steps for r in population) / played) or cap
-    ahead = AHEAD if played else 1.0
-    need = max(es.episodes_per_batch - played, math.ceil(ahead * steps_left / per_episode), 1)
+    need = max(es.episodes_per_batch - played, math.ceil(steps_left / per_episode), 1)
     return -(-need // es.wave_episodes) * es.wave_episodes
 
 
