@@ -27,7 +27,8 @@ def simulate(design: str, *workload: Any, dealers: bool = False, **tree: Any) ->
     """One generation's row: its times, efficiency and the ideal schedule's efficiency.
     `workload`: scaling_model.Generation's layout, costs, update and episodes (seconds each).
     `after_dealers`: dealers dealing ranges on demand (`tree`: DealerGeneration's group, feed);
-    `dealers` with `after`: a dealer per machine with a static equal share."""
+    `dealers` with `after`: a dealer per machine with a static equal share (the backend's
+    pools until 2026-12-25)."""
     if design == DEALERS:
         model: Generation = DealerGeneration(*workload, chunks=chunk_divisor(), **tree)
     else:
@@ -64,8 +65,9 @@ def rows_for(
     work: dict[str, Any], costs: Costs, update: Update, cpus: Sequence[int], dealers: bool = False
 ) -> list[dict[str, Any]]:
     """Means over the workload's sampled generations, per CPU count and design: `after` is
-    the backend's pool per node (`dealers`: the static dealer per machine), beside it the same
-    backend with one replica per actor, and the dynamic dealers not built (DEALERS)."""
+    a pool per node dealt an equal share (`dealers`: the static dealer per machine; the
+    backend's until 2026-12-25), beside it the backend with one replica per actor, and the
+    dynamic dealers (DEALERS), nearest the backend's pools fed on demand."""
     rows = []
     designs = {"after": "after"} if dealers else {"before": "before", "after": ONE_PER_ACTOR}
     for n in cpus:

@@ -1,5 +1,6 @@
 """backend=ray with a pool per actor (`backend.replicas_per_actor` > 1: each Ray actor a
-process pool of replicas on its node, dealt one equal share of a generation's tasks;
+process pool of replicas on its node, fed a generation's tasks range after range as its replicas
+free;
 es_atari/core/backends/ray_actor.py), on a real loopback cluster of two 2-CPU nodes.
 
 As in tests/test_ray.py, each test's cluster runs in a subprocess of its own,
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import signal
 import sys
 import threading
@@ -38,7 +40,7 @@ def in_cluster(scenario: str, run_dir: Path, timeout: float = 420) -> str:
 
 @needs_cluster
 @pytest.mark.slow
-def test_a_pool_per_actor_gives_serials_theta_with_one_message_per_actor(tmp_path, serial):
+def test_a_pool_per_actor_gives_serials_theta_fed_range_after_range(tmp_path, serial):
     d = tmp_path / "run"
     in_cluster("train", d)
     report = json.loads((tmp_path / "report.json").read_text())
@@ -47,8 +49,11 @@ def test_a_pool_per_actor_gives_serials_theta_with_one_message_per_actor(tmp_pat
     assert (df["workers"] == 4).all() and (df["worker_failures"] == 0).all()
     # two actors, one per node, each with a pool of 2 replicas (their processes below it)
     assert len(report["actors"]) == 2 and all(n == 2 for n in report["replicas"]), report
-    # an equal share each: one range out and one message of results back per actor
-    assert report["ranges"] == [len(report["actors"])] * len(report["ranges"]), report
+    # fed on demand, range after range of at least a task per replica, each task once
+    for tasks, fed, calls in report["maps"]:
+        assert fed == tasks and [n for n in calls if n].count(1) <= 1, report["maps"]
+        assert len([n for n in calls if n]) > len(report["actors"]), report["maps"]
+        assert calls.count(0) == len(report["actors"]), calls  # each pool's last call answers
 
 
 @needs_cluster
@@ -105,22 +110,25 @@ def main(name: str, run_dir: str) -> None:
     from es_atari.core.loop import train
 
     with loopback_cluster(run_dir, head_cpus=2, nodes=1, node_cpus=2) as (cluster, report):
-        ranges: list[int] = []
-        send = backend.RayBackend._send
+        maps: list[tuple[int, list[int]]] = []  # per map: its tasks, the tasks of each call
+        send, deal = backend.RayBackend._send, backend.RayBackend.map
 
-        def counted(self, slot, method, args, size, **kw):  # ranges sent per generation
+        def counted(self, slot, method, args, size, **kw):
             if method == "run_chunk":
-                ranges.append(kw["lo"])
+                maps[-1][1].append(len(pickle.loads(args[0])))
             return send(self, slot, method, args, size, **kw)
 
-        backend.RayBackend._send = counted
+        def mapped(self, tasks):
+            maps.append((len(tasks), []))
+            return deal(self, tasks)
+
+        backend.RayBackend._send, backend.RayBackend.map = counted, mapped
         stop = ("backend.deadline_s=20",)
         watch, extra = (_look, ()) if name == "train" else (_stop_a_replica, stop)
         threading.Thread(target=watch, args=(Path(run_dir), report), daemon=True).start()
         overrides = (*POOLED, f"backend.address={cluster.address}", *extra)
         train(make_config(*SMOKE, *overrides, f"budget.generations={GENERATIONS}"), Path(run_dir))
-        starts = [i for i, lo in enumerate(ranges) if lo == 0]  # a generation's first range
-        report["ranges"] = [b - a for a, b in zip(starts, [*starts[1:], len(ranges)], strict=True)]
+        report["maps"] = [(tasks, sum(calls), calls) for tasks, calls in maps]
 
 
 if __name__ == "__main__":

@@ -85,8 +85,8 @@ class BackendConfig:
     address: str | None = None  # ray: a cluster to join (auto, host:port, ray://...); None: local
     actors: int | None = None  # ray: None means the cluster's CPUs / cpus_per_actor
     cpus_per_actor: float = 1.0  # ray
-    # ray: 1, one replica per actor; k > 1, each actor a pool of k replicas on its node, dealt
-    # an equal share of each generation's tasks (one message out and back per actor)
+    # ray: 1, one replica per actor; k > 1, each actor a pool of k replicas on its node, fed
+    # each generation's tasks range after range as its replicas free (ray_actor.NodePool.feed)
     replicas_per_actor: int = 1
     connect_timeout_s: float = 30.0  # ray: joining the cluster; refused past it (ray.yaml)
     placement: str = "fit"  # ray: fit (what fits, idle CPUs said) or all (ray.yaml)

@@ -13,8 +13,9 @@ connect_timeout_s: 30
 actors: null         # null: as many as the nodes hold, each node's CPUs counted apart
 cpus_per_actor: 1    # one emulator and one thread per actor, as a pool worker
 # 1: one replica per actor, the driver dealing every actor ranges of tasks. k > 1: each actor a
-# process pool of k replicas (k x cpus_per_actor CPUs), dealt one equal share of a generation's
-# tasks, which its pool deals to its replicas; a node's CPUs for k makes it a dealer per machine
+# process pool of k replicas (k x cpus_per_actor CPUs), fed a generation's tasks range after
+# range as its replicas free, which its pool deals to them; a node's CPUs for k makes it a dealer
+# per machine
 # (docs/scaling.md, "A pool per node").
 replicas_per_actor: 1
 # Nodes whose CPUs an actor's do not divide (nodes of 1 and 3 CPUs, actors of 2): fit places the

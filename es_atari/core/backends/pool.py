@@ -26,31 +26,22 @@ side can block on a full pipe) the other workers go on with the generation's tas
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
-import pickle
-import signal
+import threading
 import time
-import traceback
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from multiprocessing import get_context
-from multiprocessing.connection import Connection, wait
+from multiprocessing.connection import wait
 from typing import Any
 
-from es_atari.core.backends import WorkerDied, WorkerError, close_worker, remote_method
-from es_atari.core.backends.recovery import (
-    READY,
-    Deadline,
-    Recovery,
-    Replacing,
-    Replayed,
-    Restart,
-)
-from es_atari.core.threads import pin_threads, single_threaded_children
+from es_atari.core.backends import WorkerDied
+from es_atari.core.backends.pool_process import Worker
+from es_atari.core.backends.recovery import READY, Deadline, Recovery, Replacing, Restart
+from es_atari.core.threads import single_threaded_children
 
-MESSAGE_KINDS = ("run", "call", "stop")
 MACHINE = "pool"  # the name a split gives the one machine of the pool's workers
+FEED_WAIT_S = 5.0  # a stream with nothing to play looks at its feed at least this often
 
 
 def preload(factory: Callable[[], Any]) -> list[str]:
@@ -59,145 +50,6 @@ def preload(factory: Callable[[], Any]) -> list[str]:
     emulator; a MuJoCo replica's: no torch)."""
     target = getattr(factory, "func", factory)  # a functools.partial's function
     return ["numpy", getattr(target, "__module__", "numpy")]
-
-
-def _send(conn: Connection, msg: object) -> int:
-    data = pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL)
-    conn.send_bytes(data)
-    return len(data)
-
-
-def _worker_main(conn: Connection, factory: Callable[[], Any]) -> None:
-    # Ctrl-C and SIGTERM reach the whole process group; only the driver acts on them (it stops
-    # at a clean point). A worker whose driver is gone sees its pipe close and exits.
-    # SIGUSR2 too: Slurm's warning before a time limit or a preemption (submitit asks for it)
-    # reaches every process of the job; the driver checkpoints, a worker must not die of it.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    signal.signal(signal.SIGUSR2, signal.SIG_IGN)
-    worker = None
-    try:
-        pin_threads()
-        worker = factory()
-        _send(conn, ("ok", None))
-        while True:
-            kind, *args = pickle.loads(conn.recv_bytes())
-            if kind == "run":
-                reply = worker.run(*args)
-            elif kind == "call":
-                reply = remote_method(worker, args[0])(*args[1:])
-            elif kind == "stop":
-                return
-            else:
-                raise ValueError(
-                    f"unknown message kind {kind!r}; valid: {', '.join(MESSAGE_KINDS)}"
-                )
-            _send(conn, ("ok", reply))
-    except (EOFError, KeyboardInterrupt):
-        return
-    except BaseException as e:
-        with contextlib.suppress(OSError):  # the driver may be gone already
-            summary = f"{type(e).__name__}: {e}".splitlines()[0]
-            _send(conn, ("error", summary, traceback.format_exc()))
-    finally:  # however it ends: its environment, and its machine's gradient file (/dev/shm)
-        with contextlib.suppress(Exception):
-            close_worker(worker)
-
-
-def _exit_status(code: int | None) -> str:
-    if code is None:
-        return "unknown exit status"
-    if code < 0:
-        with contextlib.suppress(ValueError):
-            return f"exit status {code} ({signal.Signals(-code).name})"
-    return f"exit status {code}"
-
-
-class _Worker:
-    """One worker process in slot `index`. Until it has built its worker and replayed
-    `replay`, it is joining: each reply it sends answers `awaiting`."""
-
-    def __init__(
-        self, index: int, ctx: Any, factory: Callable[[], Any], replay: Sequence[Replayed] = ()
-    ) -> None:
-        self.index = index
-        self.conn, child = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(
-            target=_worker_main, args=(child, factory), name=f"es-worker-{index}", daemon=True
-        )
-        self.process.start()
-        child.close()
-        self.bytes = 0
-        self.replay = deque(replay)
-        self.awaiting: Replayed | None = READY  # the first reply says it is built
-        self.since = time.monotonic()  # when it was last sent something (or started)
-        self.silent_for: float | None = None  # set when it was killed for its silence
-        # its first task also warms it up (numba compiles, a video's GL context): timed apart
-        self.tasks_answered = 0
-
-    @property
-    def name(self) -> str:
-        return f"worker {self.index} (pid {self.process.pid})"
-
-    @property
-    def joining(self) -> bool:
-        return self.awaiting is not None
-
-    def send(self, msg: object) -> None:
-        try:
-            self.bytes += _send(self.conn, msg)
-        except OSError:
-            raise self._died() from None
-        self.since = time.monotonic()
-
-    def overdue(self, deadline: float) -> bool:
-        """Silent for longer than `deadline` since it was last sent something: killed, so that
-        its pipe closes and the next read finds it dead (a stopped or deadlocked process would
-        otherwise hold the run forever)."""
-        silent = time.monotonic() - self.since
-        if silent <= deadline or not self.process.is_alive():
-            return False
-        self.silent_for = silent
-        self.process.kill()
-        return True
-
-    def recv(self, deadline: float | None = None) -> Any:
-        """The next reply; a worker silent past `deadline` seconds is killed and counts dead."""
-        if deadline is not None:
-            while not self.conn.poll(max(0.0, self.since + deadline - time.monotonic())):
-                if self.overdue(deadline):
-                    break
-        try:
-            data = self.conn.recv_bytes()
-        except (EOFError, OSError):
-            raise self._died() from None
-        self.bytes += len(data)
-        kind, *body = pickle.loads(data)
-        if kind == "error":
-            summary, details = body
-            raise WorkerError(f"{self.name} failed: {summary}", details)
-        return body[0]
-
-    def _died(self) -> WorkerDied:
-        self.process.join(timeout=5)
-        if self.silent_for is not None:
-            return WorkerDied(
-                f"{self.name} was silent for {self.silent_for:.0f} s (past the deadline, "
-                "backend.deadline_s): killed as hung"
-            )
-        return WorkerDied(f"{self.name} died with {_exit_status(self.process.exitcode)}")
-
-    def stop(self) -> None:
-        if self.process.is_alive():
-            with contextlib.suppress(OSError):
-                _send(self.conn, ("stop",))
-
-    def reap(self) -> None:
-        self.process.join(timeout=10)
-        if self.process.is_alive():
-            self.process.terminate()
-            self.process.join(timeout=5)
-        self.conn.close()
 
 
 class PoolBackend(Replacing):
@@ -229,7 +81,7 @@ class PoolBackend(Replacing):
         self._ctx = get_context("forkserver")
         self._ctx.set_forkserver_preload(preload(factory))  # once per process: a server stays
         self._recovery = Recovery(factory, max_failures, restart)
-        self._workers = [_Worker(i, self._ctx, factory) for i in range(workers)]
+        self._workers = [Worker(i, self._ctx, factory) for i in range(workers)]
         self.workers = workers
         try:
             for i in range(workers):
@@ -240,19 +92,19 @@ class PoolBackend(Replacing):
 
     # -- failures ---------------------------------------------------------------------------
 
-    def _replace(self, slot: int, error: WorkerDied, lost_tasks: int) -> _Worker:
+    def _replace(self, slot: int, error: WorkerDied, lost_tasks: int) -> Worker:
         """A new process in `slot`, started from the restart factory, replaying what it missed
         (its joining messages are answered in `_advance`)."""
         self._recovery.lost(error)  # raises past the budget
         old = self._workers[slot]
         old.reap()
-        new = _Worker(slot, self._ctx, self._recovery.factory(), self._recovery.calls)
+        new = Worker(slot, self._ctx, self._recovery.factory(), self._recovery.calls)
         new.bytes = old.bytes  # the slot's traffic, whoever carried it
         self._workers[slot] = new
         self._recovery.announce(error, lost_tasks, new.name)
         return new
 
-    def _advance(self, worker: _Worker) -> None:
+    def _advance(self, worker: Worker) -> None:
         """Take one reply of a joining worker; send it the next call it must replay."""
         assert worker.awaiting is not None
         self._recovery.check(worker.name, worker.awaiting, worker.recv(self._wait_for(worker)))
@@ -262,7 +114,7 @@ class PoolBackend(Replacing):
         else:
             worker.awaiting = None
 
-    def _wait_for(self, worker: _Worker) -> float:
+    def _wait_for(self, worker: Worker) -> float:
         """Its deadline: building a worker (torch, the table, a checkpoint) and its first task
         take the first; a replayed broadcast its method's; a task a task's."""
         if worker.awaiting is READY:
@@ -294,40 +146,64 @@ class PoolBackend(Replacing):
 
     def map(self, tasks: Sequence[Any]) -> list[Any]:
         results: list[Any] = [None] * len(tasks)
-        pending = deque(enumerate(tasks))
-        busy: dict[int, int] = {}  # slot -> index of the task it plays
+        self._play(deque(enumerate(tasks)), results.__setitem__, None)
+        return results
+
+    def stream(self, feed: Feed, on_result: Callable[[Any, Any], None]) -> None:
+        """Play (key, task) pairs as `feed` hands them over, each by the first free worker, and
+        call `on_result(key, result)` as each ends, until the feed ends and all are played: a
+        node pool fed range after range (es_atari/core/backends/ray_actor.py), whose workers
+        never wait for one range's last task while another is queued."""
+        self._play(deque(), on_result, feed)
+
+    def _play(
+        self,
+        pending: deque[tuple[Any, Any]],
+        on_result: Callable[[Any, Any], None],
+        feed: Feed | None,
+    ) -> None:
+        busy: dict[int, tuple[Any, Any]] = {}  # slot -> the (key, task) it plays
+        ended = feed is None
 
         def deal(slot: int) -> None:
             """A task for `slot`, if any is left and its worker has joined."""
             while pending and not self._workers[slot].joining:
-                index, task = pending.popleft()
+                key, task = pending.popleft()
                 try:
                     self._workers[slot].send(("run", task))
-                    busy[slot] = index
+                    busy[slot] = (key, task)
                     return
                 except WorkerDied as e:  # died while idle: found out now
-                    pending.appendleft((index, task))
+                    pending.appendleft((key, task))
                     self._replace(slot, e, 0)
 
         for slot in range(self.workers):
             deal(slot)
-        while busy or (pending and any(w.joining for w in self._workers)):
+        while busy or (pending and any(w.joining for w in self._workers)) or not ended:
             waiting = [w for w in self._workers if w.index in busy or w.joining]
-            conns = {w.conn: w.index for w in waiting}
-            due = min(w.since + self._wait_for(w) for w in waiting)
-            ready = wait(list(conns), timeout=max(0.0, due - time.monotonic()))
+            conns: dict[Any, int] = {w.conn: w.index for w in waiting}
+            idle = time.monotonic() + FEED_WAIT_S  # only the feed to wait for: looked at again
+            due = min((w.since + self._wait_for(w) for w in waiting), default=idle)
+            listen = [*conns, feed.wake] if feed is not None and not ended else list(conns)
+            ready = wait(listen, timeout=max(0.0, due - time.monotonic()))
             if not ready:  # a worker silent past its deadline: killed, read as dead next
                 for w in waiting:
                     w.overdue(self._wait_for(w))
                 continue
             for conn in ready:
+                if feed is not None and conn is feed.wake:
+                    more, ended = feed.take()
+                    pending.extend(more)
+                    for slot in set(range(self.workers)) - set(busy):
+                        deal(slot)
+                    continue
                 slot = conns[conn]
                 worker = self._workers[slot]
                 try:
                     if worker.joining:
                         self._advance(worker)
                     else:
-                        results[busy[slot]] = worker.recv()
+                        on_result(busy[slot][0], worker.recv())
                         if worker.tasks_answered:  # a first task's warm-up is not its length
                             self._deadline.timed(time.monotonic() - worker.since)
                         worker.tasks_answered += 1
@@ -335,11 +211,9 @@ class PoolBackend(Replacing):
                 except WorkerDied as e:
                     lost = slot in busy
                     if lost:
-                        index = busy.pop(slot)
-                        pending.appendleft((index, tasks[index]))  # dealt again, first
+                        pending.appendleft(busy.pop(slot))  # dealt again, first
                     self._replace(slot, e, int(lost))
                 deal(slot)
-        return results
 
     def broadcast(self, method: str, *args: Any) -> list[Any]:
         answers = self._to_all([("call", method, *args)] * self.workers)
@@ -380,7 +254,7 @@ class PoolBackend(Replacing):
     def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:
         return self._exchange(0, ("call", method, *args))
 
-    def _channels(self) -> list[_Worker]:
+    def _channels(self) -> list[Worker]:
         return self._workers
 
     def close(self) -> None:
@@ -393,3 +267,32 @@ class PoolBackend(Replacing):
 def _phase(msg: tuple[Any, ...]) -> str:
     """The deadline's phase of a message: a call's method, else a task."""
     return str(msg[1]) if msg[0] == "call" else "task"
+
+
+class Feed:
+    """(key, task) pairs handed to a pool's `stream` by another thread: `put` wakes it, `end`
+    says no more will come."""
+
+    def __init__(self) -> None:
+        self.wake, self._poke = multiprocessing.Pipe(duplex=False)  # what `stream` waits on
+        self._lock = threading.Lock()
+        self._items: list[tuple[Any, Any]] = []
+        self._ended = False
+
+    def put(self, items: Iterable[tuple[Any, Any]]) -> None:
+        with self._lock:
+            self._items += items
+            self._poke.send_bytes(b"")
+
+    def end(self) -> None:
+        with self._lock:
+            self._ended = True
+            self._poke.send_bytes(b"")
+
+    def take(self) -> tuple[list[tuple[Any, Any]], bool]:
+        """What was put since the last take, and whether the feed has ended."""
+        with self._lock:
+            while self.wake.poll():
+                self.wake.recv_bytes()
+            items, self._items = self._items, []
+            return items, self._ended

@@ -31,6 +31,7 @@ while (ActorUnavailableError) that leaves it as it was is sent again; a broadcas
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import os
 import pickle
@@ -51,7 +52,9 @@ from es_atari.core.backends.ray_actor import Shell, dumps, pooled
 from es_atari.core.backends.ray_slots import Call as _Call
 from es_atari.core.backends.ray_slots import Slot as _Slot
 from es_atari.core.backends.ray_slots import Unavailable as _Unavailable
+from es_atari.core.backends.ray_slots import allowed as _allowed
 from es_atari.core.backends.ray_slots import kill as _kill
+from es_atari.core.backends.ray_slots import next_call as _next_call
 from es_atari.core.backends.recovery import Deadline, Recovery, Replacing, Restart
 from es_atari.core.threads import THREAD_ENV
 
@@ -86,7 +89,7 @@ class RayBackend(Replacing):
         self._per_actor, self._pooled = replicas_per_actor, replicas_per_actor > 1
         self._node_setup, self._cpus = node_setup, cpus_per_worker * replicas_per_actor
         self._nodes: dict[str, Any] = {}  # node id -> its node_setup answer
-        if self._pooled:  # each actor a node's pool, dealt an equal share (ray_actor)
+        if self._pooled:  # each actor a node's pool, fed range after range (ray_actor)
             factory, restart = pooled(factory, restart, replicas_per_actor, max_failures, deadline)
         self._recovery = Recovery(factory, max_failures, restart)
         try:
@@ -168,28 +171,11 @@ class RayBackend(Replacing):
         call.timed = slot.started and not slot.unchecked
         slot.queue.append(call)
 
-    def _allowed(self, c: _Call) -> float:
-        """How long `c` may take once its actor took it up: a few median answers of its phase
-        (n tasks: n of a task's; a node pool one task per replica more, for its own deadline
-        inside), the phase's first untimed; an actor not built yet its start and replay too."""
-        d = self._deadline
-        more = self._per_actor if self._pooled and c.phase == "task" else 0
-        seconds = d.seconds(c.phase) * (c.hi - c.lo + more) if d.known(c.phase) else d.first
-        if not c.slot.started:
-            seconds += d.seconds("start") if d.known("start") else d.first
-        return seconds + sum(d.seconds(r.method) for _, r in c.slot.unchecked)
-
     def _next(self) -> _Call | None:
         """The first call in flight to end; None past the nearest deadline (then overdue)."""
-        calls = {c.ref: c for s in self._slots for c in s.queue}
-        now, allowed = time.monotonic(), self._allowed
-        timed = [(c, c.clock) for c in calls.values() if c.clock is not None]  # clock narrowed
-        due = min((clock + allowed(c) for c, clock in timed), default=now + self._deadline.first)
-        ready, _ = ray.wait(list(calls), num_returns=1, timeout=max(0.0, due - now))
-        for c, clock in [] if ready else timed:
-            if (silent := time.monotonic() - clock) > allowed(c):
-                _kill(c.slot, silent)
-        return calls[ready[0]] if ready else None
+        more = self._per_actor if self._pooled else 0
+        allowed = functools.partial(_allowed, self._deadline, more)
+        return _next_call(self._slots, allowed, self._deadline.first)
 
     def _result(self, call: _Call, retry: bool) -> Any:
         """The ended `call`'s answer, once its actor's replay checks out. ActorUnavailableError:
@@ -216,7 +202,7 @@ class RayBackend(Replacing):
                     raise _Unavailable from None
                 _kill(slot, slot.silent_for or now - since)
             raise self._error(slot, e) from None
-        if call.clock is not None and call.timed:  # not a replacement's build and replay
+        if call.clock is not None and call.timed and call.hi > call.lo:  # not a build, replay
             self._deadline.timed((now - call.clock) / (call.hi - call.lo), call.phase)
         slot.bytes, slot.unavailable = slot.bytes + len(data), None
         return pickle.loads(data)
@@ -287,8 +273,6 @@ class RayBackend(Replacing):
         self._grow()
         results: list[Any] = [None] * len(tasks)
         todo = deque([(0, len(tasks))] if tasks else [])  # ranges to deal; a lost one first
-        # node pools: an equal share each, dealt once (a lost one whole to the first free)
-        share = -(-len(tasks) // len(self._slots)) if self._pooled else 0
         while True:
             for slot in list(self._slots):
                 try:
@@ -297,15 +281,7 @@ class RayBackend(Replacing):
                 except WorkerDied as e:  # it died while it was starting
                     self._lose(slot, e, 0)
                     continue
-                while todo and len(slot.queue) < (1 if share else IN_FLIGHT):
-                    lo, hi = todo.popleft()
-                    left = hi - lo + sum(b - a for a, b in todo)
-                    size = share or max(1, left // (CHUNKS * len(self._slots)))
-                    if hi - lo > size:
-                        todo.appendleft((lo + size, hi))
-                        hi = lo + size
-                    message = dumps(list(tasks[lo:hi]))
-                    self._send(slot, "run_chunk", (message,), len(message), lo=lo, hi=hi)
+                self._deal(slot, tasks, todo)
             if not any(slot.queue for slot in self._slots):
                 if not todo:
                     return results
@@ -313,18 +289,41 @@ class RayBackend(Replacing):
                 continue
             if (call := self._next()) is None:
                 continue
-            try:
-                results[call.lo : call.hi], failed, said = self._result(call, retry=True)
+            try:  # a node pool's feed is not sent again: the pool may hold its range
+                answer, failed, said = self._result(call, retry=not self._pooled)
+                results[call.lo : call.hi] = answer or []
                 self._recovery.failures += failed  # a node pool's, replaced there
                 for line in said:
                     log.warning("%s: %s", call.slot.name, line)
             except _Unavailable:
                 todo.appendleft((call.lo, call.hi))
             except WorkerDied as e:
-                flying = [call, *(c for s in self._slots for c in s.queue)]
-                self._lose(call.slot, e, sum(c.hi - c.lo for c in flying if c.slot is call.slot))
-                lost = [(c.lo, c.hi) for c in flying if c.slot not in self._slots]  # its node's too
-                todo.extendleft(sorted(lost, reverse=True))  # dealt again, first
+                before, dead = list(self._slots), call.slot
+                held = [(c.lo, c.hi) for c in [call, *dead.queue]] + [dead.fed or (0, 0)]
+                self._lose(dead, e, sum(hi - lo for lo, hi in held))
+                gone = [s for s in before if s not in self._slots]  # its node's too
+                lost = [(call.lo, call.hi), *((c.lo, c.hi) for g in gone for c in g.queue)]
+                lost += [g.fed for g in gone if g.fed]  # what a node pool held, unanswered
+                todo.extendleft(sorted({r for r in lost if r[1] > r[0]}, reverse=True))
+
+    def _deal(self, slot: _Slot, tasks: Sequence[Any], todo: deque[tuple[int, int]]) -> None:
+        """Ranges for `slot` from `todo`, up to IN_FLIGHT calls queued: at most (tasks not dealt
+        yet) / (CHUNKS x actors) each, a node pool's at least a task per replica. A node pool is
+        fed pipelined (ray_actor.NodePool.feed): a call brings a range and answers the one its
+        slot was sent before (`fed`), and once nothing is left to deal a last call answers it."""
+        while len(slot.queue) < IN_FLIGHT and (todo or slot.fed):
+            lo = hi = 0
+            if todo:
+                lo, hi = todo.popleft()
+                left = hi - lo + sum(b - a for a, b in todo)
+                size = max(self._per_actor, left // (CHUNKS * len(self._slots)))
+                if hi - lo > size:
+                    todo.appendleft((lo + size, hi))
+                    hi = lo + size
+            message = dumps(list(tasks[lo:hi]))
+            if self._pooled:  # the call answers the range fed before, and brings this one
+                (lo, hi), slot.fed = slot.fed or (0, 0), ((lo, hi) if hi > lo else None)
+            self._send(slot, "run_chunk", (message,), len(message), lo=lo, hi=hi)
 
     def _await_start(self) -> None:
         starting = [slot.where for slot in self._slots if not slot.started]

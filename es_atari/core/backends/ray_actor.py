@@ -3,9 +3,11 @@
 `Shell` holds one worker built by the factory and answers the driver's calls: `run_chunk`, a
 range of tasks, and `call`, a method of the worker. Its worker is a replica (one per actor:
 `backend.replicas_per_actor: 1`), or a `NodePool` of k replicas in k processes on the actor's
-node (`replicas_per_actor: k`). With a node pool a machine's tasks cross the network once a
-generation, as one range and one message of results, and are dealt to the node's cores by the
-pool, one at a time to whichever replica is free: the dealer per machine of docs/scaling.md.
+node (`replicas_per_actor: k`). A node pool is fed a generation's tasks on demand, range after
+range of at least k tasks, each call bringing a range and answering the one before
+(`NodePool.feed`); a thread of the actor deals the pool's tasks one at a time to whichever
+replica is free, from every range the pool holds, so that no replica waits for a range's tail
+and no node waits for another's: the driver deals the ranges to whichever pool asks.
 Everything below the actor is the process pool's (es_atari/core/backends/pool.py): its
 deadline, its replacements and their replay, its shared gradient; the driver sees one worker.
 """
@@ -17,6 +19,7 @@ import logging
 import os
 import pickle
 import signal
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -53,10 +56,11 @@ class Shell:
 
     def run_chunk(self, tasks: bytes) -> bytes:
         """(the results in task order, the worker's own failures since the last chunk, and
-        what it said of them: the driver's terminal shows it)."""
+        what it said of them: the driver's terminal shows it). A node pool's answer is for the
+        range it was sent before this one (`NodePool.feed`)."""
         batch = pickle.loads(tasks)
         if isinstance(self.worker, NodePool):
-            return dumps(self.worker.run_many(batch))
+            return dumps(self.worker.feed(batch))
         return dumps(([self.worker.run(task) for task in batch], 0, []))
 
     def call(self, message: bytes, *extra: Any) -> bytes:
@@ -86,12 +90,26 @@ class NodePool:
         self.said = _Said()  # the pool's lines on its failures, for the driver to show
         logging.getLogger("es_atari").addHandler(self.said)
         self.pool = PoolBackend(factory, replicas, max_failures, restart, deadline, self.machine)
+        self._stream: _Stream | None = None  # while a generation's ranges are being played
+        self._last: _Range | None = None  # the range the previous `feed` brought
 
-    def run_many(self, tasks: Sequence[Any]) -> tuple[list[Any], int, list[str]]:
-        """The tasks' results, and this pool's failures since its last range with their lines:
-        its budget (max_failures) runs from one range to the next, and a death during a split
-        or a broadcast is counted with the next generation's range."""
-        results = self.pool.map(tasks)
+    def feed(self, tasks: Sequence[Any]) -> tuple[list[Any] | None, int, list[str]]:
+        """Pipelined: queue `tasks` (a range; none at the generation's end) behind the ranges
+        fed before it, and answer the range the previous feed brought once it is played (None:
+        it brought none). The pool's replicas take tasks one at a time from every range it
+        holds, so the next range starts on each replica as it frees, never after the last
+        task of the one before. With the results: this pool's failures since its last answer
+        and their lines (its budget, max_failures, runs from one answer to the next; a death
+        during a split or a broadcast is counted with the next generation's)."""
+        previous, self._last = self._last, _Range(len(tasks)) if tasks else None
+        if self._last is not None:
+            if self._stream is None:
+                self._stream = _Stream(self.pool)
+            self._stream.put(self._last, tasks)
+        results = None if previous is None or self._stream is None else self._stream.wait(previous)
+        if self._last is None and self._stream is not None and self._stream.idle():
+            self._stream.close()  # the generation's end: the pool is free for the tell
+            self._stream = None
         lines, self.said.lines = self.said.lines, []
         return results, self.pool.failures(), lines
 
@@ -124,6 +142,72 @@ class NodePool:
             return answers[0]
 
         return broadcast
+
+
+class _Range:
+    """A range of tasks fed to a node pool: its results as they come."""
+
+    def __init__(self, size: int) -> None:
+        self.results: list[Any] = [None] * size
+        self.left = size
+
+
+class _Stream:
+    """The pool playing fed ranges in a thread of its own (`PoolBackend.stream`), while the
+    actor's thread takes the driver's calls; an error of the pool (its failure budget spent)
+    is raised in the actor's thread, at the next wait."""
+
+    def __init__(self, pool: Any) -> None:
+        from es_atari.core.backends.pool import Feed
+
+        self._feed, self._done = Feed(), threading.Condition()
+        self._open: set[_Range] = set()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._play, args=(pool,), daemon=True)
+        self._thread.start()
+
+    def _play(self, pool: Any) -> None:
+        try:
+            pool.stream(self._feed, self._record)
+        except BaseException as e:
+            with self._done:
+                self._error = e
+                self._done.notify_all()
+
+    def _record(self, key: tuple[_Range, int], result: Any) -> None:
+        with self._done:
+            part, i = key
+            part.results[i] = result
+            part.left -= 1
+            if not part.left:
+                self._done.notify_all()
+
+    def put(self, part: _Range, tasks: Sequence[Any]) -> None:
+        with self._done:
+            self._open.add(part)
+        self._feed.put(((part, i), task) for i, task in enumerate(tasks))
+
+    def wait(self, part: _Range) -> list[Any]:
+        """`part`'s results once all are in. The pool's own deadlines bound the wait: a hung
+        replica is killed and its task played again, and past the budget the pool raises."""
+        with self._done:
+            while part.left and self._error is None:
+                self._done.wait(timeout=_WAKE_S)
+            if self._error is not None:
+                raise self._error
+            self._open.discard(part)
+            return part.results
+
+    def idle(self) -> bool:
+        with self._done:
+            return not self._open
+
+    def close(self) -> None:
+        self._feed.end()
+        self._thread.join()
+
+
+_WAKE_S = 5.0  # a wait for a range looks at the pool's thread at least this often
 
 
 class _Said(logging.Handler):

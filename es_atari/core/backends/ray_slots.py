@@ -6,12 +6,13 @@ from __future__ import annotations
 import contextlib
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import ray
 
-from es_atari.core.backends.recovery import Replayed
+from es_atari.core.backends.recovery import Deadline, Replayed
 
 
 @dataclass(eq=False)
@@ -29,6 +30,7 @@ class Slot:
     unavailable: float | None = None  # since when its calls fail as unavailable
     started: bool = False  # it has been built, its node set up (see _started)
     after: Slot | None = None  # the dead actor it replaces (its node may be lost yet)
+    fed: tuple[int, int] | None = None  # a node pool's range sent last, answered by no call yet
     launched: float = field(default_factory=time.monotonic)
 
 
@@ -52,3 +54,28 @@ def kill(slot: Slot, silent_for: float | None = None) -> None:  # silent past it
     slot.silent_for = slot.silent_for if silent_for is None else silent_for
     with contextlib.suppress(Exception):
         ray.kill(slot.handle, no_restart=True)
+
+
+def allowed(d: Deadline, more: int, c: Call) -> float:
+    """How long `c` may take once its actor took it up: a few median answers of its phase
+    (n tasks: n of a task's; a node pool `more`, a task per replica, for its own deadline
+    inside), the phase's first untimed; an actor not built yet its start and replay too."""
+    more = more if c.phase == "task" else 0
+    seconds = d.seconds(c.phase) * (c.hi - c.lo + more) if d.known(c.phase) else d.first
+    if not c.slot.started:
+        seconds += d.seconds("start") if d.known("start") else d.first
+    return seconds + sum(d.seconds(r.method) for _, r in c.slot.unchecked)
+
+
+def next_call(slots: list[Slot], allowed: Callable[[Call], float], first: float) -> Call | None:
+    """The first call in flight on `slots` to end; None past the nearest of their deadlines
+    (`allowed`; `first` seconds while none is timed yet), whose actors are then killed."""
+    calls = {c.ref: c for s in slots for c in s.queue}
+    now = time.monotonic()
+    timed = [(c, c.clock) for c in calls.values() if c.clock is not None]  # clock narrowed
+    due = min((clock + allowed(c) for c, clock in timed), default=now + first)
+    ready, _ = ray.wait(list(calls), num_returns=1, timeout=max(0.0, due - now))
+    for c, clock in [] if ready else timed:
+        if (silent := time.monotonic() - clock) > allowed(c):
+            kill(c.slot, silent)
+    return calls[ready[0]] if ready else None
