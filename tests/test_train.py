@@ -59,6 +59,12 @@ def test_progress_log_schema_and_counts(runs):
     # at most a 150-step cap, 4 frames per step, plus no-ops (<= 30) and FIRE (4) per episode
     assert (steps <= 8 * 150).all() and (per_gen <= steps * 4 + 8 * 34).all()
     assert (per_gen >= steps * 4).all()
+    quantiles = df[list(runlog.LENGTH_QUANTILES)]  # min, p10, median, p90, max: in order
+    assert (quantiles.diff(axis=1).iloc[:, 1:] >= 0).all().all()
+    assert (quantiles["pop_length_max"] <= df["episode_cap"]).all()
+    assert (quantiles["pop_length_min"] <= df["pop_length_mean"]).all()
+    assert (df["pop_length_mean"] <= quantiles["pop_length_max"]).all()
+    assert (quantiles["pop_length_median"] * 4 <= steps).all()  # 8 episodes, 4 at least it
     assert df["eval_frames"].is_monotonic_increasing and df["eval_episodes"].eq(1).all()
     assert df["theta_sha256"].str.fullmatch("[0-9a-f]{64}").all()
     assert (df["bytes_per_worker"] < 20_000).all()  # scalars only: a parameter vector is 4 MB

@@ -61,7 +61,7 @@ class AtariKind:
 
     name = "atari"
     schemas = SCHEMAS
-    budgets = ("smoke", "local", "survey", "paper")  # es_atari/conf/budget/ presets for Atari
+    budgets = ("smoke", "local", "survey", "paper", "paper_lengths")  # conf/budget/ presets
     unit = "frames"
     packages = ("torch", "ale-py", "gymnasium", "opencv-python-headless")
     policy_files = (REFERENCE_BATCH_FILE,)

@@ -289,6 +289,8 @@ def progress_row(
         "bytes_per_worker": int(np.mean(backend.traffic_bytes())),
         "maps": done.maps,
         "unused_episodes": done.unused_episodes,
+        # the lengths' distribution, not only their mean: what a cluster's dealing depends on
+        **{c: float(np.quantile(done.lengths, q)) for c, q in runlog.LENGTH_QUANTILES.items()},
     }
 
 

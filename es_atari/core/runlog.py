@@ -103,6 +103,21 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "(a MuJoCo map dealt ahead of the rule's minimums): their CPU time is in cpu_s and "
     "busy_frac, their timesteps are not in frames, as in the reference; 0 in rows logged "
     "while the column was absent",
+    "pop_length_min": "shortest population episode, agent steps (empty in rows logged while "
+    "the column was absent; so are the four below)",
+    "pop_length_p10": "10th percentile of the population episodes' agent steps (numpy's linear "
+    "interpolation)",
+    "pop_length_median": "median of the same",
+    "pop_length_p90": "90th percentile of the same",
+    "pop_length_max": "longest population episode, agent steps",
+}
+# column -> the quantile of the population episodes' lengths it logs (loop.py)
+LENGTH_QUANTILES = {
+    "pop_length_min": 0.0,
+    "pop_length_p10": 0.1,
+    "pop_length_median": 0.5,
+    "pop_length_p90": 0.9,
+    "pop_length_max": 1.0,
 }
 # Columns that older run directories have and this schema dropped: a resumed old run keeps
 # its logged rows (less these columns), so no run directory is refused for its age.
@@ -112,13 +127,15 @@ DROPPED_COLUMNS: tuple[str, ...] = ()
 # between lack it, and no worker of theirs was replaced; cpu_s came on 2026-12-24: no CPU time
 # was measured before, so those rows leave it empty; shared_fallbacks came on 2026-12-24 too:
 # no fallback was counted before; maps and unused_episodes came on 2026-12-25: MuJoCo dealt in
-# waves then, whose count was not logged, and every episode played went into the batch).
+# waves then, whose count was not logged, and every episode played went into the batch; the
+# pop_length quantiles came on 2026-12-25 too: only the mean was logged before).
 ADDED_COLUMNS: dict[str, str] = {
     "worker_failures": "0",
     "cpu_s": "",
     "shared_fallbacks": "0",
     "maps": "",
     "unused_episodes": "0",
+    **dict.fromkeys(LENGTH_QUANTILES, ""),
 }
 
 

@@ -1,0 +1,3 @@
+- budget=paper_lengths
+- game=Breakout
+- seed=0

@@ -1,0 +1,3 @@
+- budget=paper_lengths
+- game=Pong
+- seed=0
