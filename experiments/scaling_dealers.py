@@ -42,11 +42,14 @@ class Node:
         # the least a child is dealt: a task per actor below it (1 for an actor)
         self.floor = [1 if leaf else max(1, int(gen.floor * c.actors_below)) for c in children]
         self.actors_below = len(children) if leaf else sum(c.actors_below for c in children)
+        self.pipes = leaf and gen.pipes  # a node pool: a task at a time to each replica, by pipe
+        in_flight = 1 if self.pipes else IN_FLIGHT
         self.pool: deque[int] = deque()
         self.range_of: dict[int, int] = {}  # task -> the range it came in
         self.left: dict[int, int] = {}  # range -> its tasks not done
         self.done: dict[int, Callable[[], None]] = {}
-        self.hungry: deque[int] = deque(i for _ in range(IN_FLIGHT) for i in range(len(children)))
+        self.in_flight = in_flight
+        self.hungry: deque[int] = deque(i for _ in range(in_flight) for i in range(len(children)))
         self.calls, self._ranges, self.ranges_dealt = 0, itertools.count(), 0
         self.ranges = [0] * len(children)  # calls in flight to each child
         self.parent: Node | None = None
@@ -86,12 +89,18 @@ class Node:
     def deal(self, i: int) -> None:
         c, sim = self.gen.costs, self.gen.sim
         k = max(self.floor[i], len(self.pool) // (self.divisor * len(self.children)))
-        ids = [self.pool.popleft() for _ in range(min(k, len(self.pool)))]
+        ids = [self.pool.popleft() for _ in range(1 if self.pipes else min(k, len(self.pool)))]
         self.calls += 1
         self.ranges_dealt += 1
         child = self.children[i]
         self.ranges[i] += 1
         back = lambda: sim.after(c.latency_s, lambda: self.back(i, ids))  # noqa: E731
+        if self.pipes:  # the pool's pipes: their measured costs, no Ray call, no latency
+            work = float(self.gen.episodes[ids].sum()) + c.pipe_worker_s
+            back = lambda: self.back(i, ids)  # noqa: E731
+            arrive = lambda: self.gen._call(child, work, back, ray_call=False)  # noqa: E731
+            self.server.submit(c.pipe_send_s, arrive)
+            return
         if self.leaf:
             work = float(self.gen.episodes[ids].sum())
             arrive = lambda: self.gen._call(child, work, back)  # noqa: E731
@@ -103,6 +112,9 @@ class Node:
 
     def back(self, i: int, ids: list[int]) -> None:
         c = self.gen.costs
+        if self.pipes:
+            self.server.submit(c.pipe_recv_s, lambda: self.got(i, ids))
+            return
         self.server.submit(
             lambda: c.get_s + c.wait_per_call_s * self.calls, lambda: self.got(i, ids)
         )
@@ -116,7 +128,7 @@ class Node:
             if self.left[rid] == 0:
                 del self.left[rid]
                 self.done.pop(rid)()
-        if self.ranges[i] < IN_FLIGHT:
+        if self.ranges[i] < self.in_flight:
             self.hungry.append(i)
         self.pump()
 
@@ -124,7 +136,8 @@ class Node:
         """The tell below this node; `done` once every child has answered."""
         gen, c, sim = self.gen, self.gen.costs, self.gen.sim
         if self.leaf:  # a machine's dealer: fetch the object once, then as `after` does
-            sim.after(c.fetch_s, lambda: gen._tell(self.server, self.children, done, fetch=False))
+            view = gen._pool("after") if self.pipes else gen  # a node pool: by its pipes
+            sim.after(c.fetch_s, lambda: view._tell(self.server, self.children, done, fetch=False))
             return
         state = {"left": len(self.children)}
 
@@ -153,9 +166,15 @@ class DealerGeneration(Generation):
         group: int = 0,
         floor: float = 0.0,
         feed: float = FEED,
+        divisor: int = DIVISOR,
+        pipes: bool = False,
     ) -> None:
-        """`workload`: Generation's layout, costs, update and episodes."""
+        """`workload`: Generation's layout, costs, update and episodes. `divisor`: the
+        driver's ranges are remaining // (divisor x dealers); `pipes`: each machine's dealer is
+        a node pool, dealing a task at a time to each replica by its pipes (their measured
+        costs), as the backend's pool per node does."""
         super().__init__(*workload, "after", chunks=chunks)
+        self.pipes = pipes
         self.feed = feed  # a dealer with under feed x its actors' tasks undealt asks for more
         self.floor = floor  # a dealer's range is at least floor x the actors below it
         machines = [
@@ -169,7 +188,7 @@ class DealerGeneration(Generation):
                 for g in range(0, len(machines), group)
             ]
         self.group = group
-        self.root = Node(self, self.driver, below, False, DIVISOR)
+        self.root = Node(self, self.driver, below, False, divisor)
         self.nodes = [self.root, *(below if below is not machines else []), *machines]
 
     def run(self) -> dict[str, float]:

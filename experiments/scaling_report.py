@@ -12,6 +12,7 @@ import numpy as np
 
 from experiments.scaling_cluster import LATENCY_S, model_costs, model_update, rows_for
 from experiments.scaling_model import Costs, Update
+from experiments.scaling_speedup import speedup_rows
 from experiments.scaling_sweep import cost_sensitivity, episode_lengths, ten_thousand, variants
 from experiments.scaling_workloads import workloads
 
@@ -51,6 +52,7 @@ def report(
     on_1440 = sweep and 1440 in cpus  # the sweeps at 1,440 CPUs beside the `at_1440` above
     out["cost_sensitivity"] = cost_sensitivity(works, costs_of) if on_1440 else []
     out["humanoid_episode_lengths"] = episode_lengths(works, costs_of) if on_1440 else []
+    out["speedup"] = speedup_rows(works, costs_of) if sweep else []
     return out
 
 
@@ -120,6 +122,13 @@ def summary(result: dict[str, Any]) -> None:
             f"{r['efficiency']:.3f} (ideal {r['ideal_efficiency']:.3f}), overhead "
             f"{r['overhead_frac']:.1%}, meets the aim: {r['meets_aim']}"
         )
+    for r in result.get("speedup", []):
+        if r["cpus"] == 1440:
+            print(
+                f"speedup 18 -> 1,440 CPUs, {r['workload']} {r['game'] or ''} {r['design']}"
+                f"{' (a node 5% slower)' if r['slow_node'] else ''}: {r['speedup']:.1f} "
+                f"(greedy {r['bound_greedy']:.1f}, LPT {r['bound_lpt']:.1f}; aim 72)"
+            )
     for v in result["validation"]:
         print(
             f"validation {v['actors']:>2} actors of {v.get('replicas_per_actor', 1)} on "

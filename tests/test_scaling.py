@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from experiments import scaling_cluster, scaling_report, scaling_workloads
@@ -268,3 +269,41 @@ def test_the_pipes_are_measured_on_a_real_pool():
     assert set(pipes) == {"pipe_send_s", "pipe_recv_s", "pipe_worker_s"}
     assert 0 < pipes["pipe_send_s"] < 0.01 and pipes["pipe_worker_s"] >= 0
     Costs(**pipes)  # what model_costs passes on
+
+
+def test_the_greedy_bound_deals_in_member_order_and_lpt_longest_first():
+    from experiments.scaling_speedup import greedy_makespan
+
+    assert greedy_makespan([1, 1, 2], 2) == 3  # the 2 comes last, onto a CPU that holds a 1
+    assert lpt_makespan([1, 1, 2], 2) == 2
+    assert greedy_makespan([0.5] * 40, 8) == pytest.approx(2.5) == lpt_makespan([0.5] * 40, 8)
+
+
+def test_measured_lengths_follow_the_logged_quantiles():
+    row = pd.Series(
+        {"pop_length_min": 100.0, "pop_length_p10": 120.0, "pop_length_median": 5000.0}
+        | {"pop_length_p90": 5000.0, "pop_length_max": 5000.0}
+    )
+    lengths = scaling_workloads.measured_lengths(row, 20_000, np.random.default_rng(0))
+    assert lengths.min() >= 100 and lengths.max() == 5000
+    assert np.mean(lengths < 120) == pytest.approx(0.1, abs=0.01)
+    assert np.mean(lengths == 5000) == pytest.approx(0.5, abs=0.01)  # the cut half, at the cap
+
+
+def test_speedup_rows_count_from_one_machine_and_carry_both_bounds():
+    from experiments.scaling_speedup import speedup_rows
+
+    episodes = [np.random.default_rng(1).gamma(4.0, 0.1, size=400)]
+    rows = speedup_rows({"w": {"episodes": episodes}}, {"w": (Costs(), Update())}, cpus=(72,))
+    assert {(r["design"], r["slow_node"]) for r in rows} == {
+        (d, s) for d in ("equal_shares", "on_demand") for s in (False, True)
+    }
+    for r in rows:
+        assert 1 < r["speedup"] <= 72 * 1.001 and 1 < r["bound_greedy"] <= r["bound_lpt"] * 1.05
+    # equal episodes: every machine's equal share ends together, so the slow one's ends last;
+    # fed on demand, the slow machine takes fewer ranges
+    equal = [np.full(400, 0.1)]
+    rows = speedup_rows({"w": {"episodes": equal}}, {"w": (Costs(), Update())}, cpus=(72,))
+    seconds = {(r["design"], r["slow_node"]): r["seconds_per_generation"] for r in rows}
+    assert seconds["equal_shares", True] > seconds["equal_shares", False]
+    assert seconds["on_demand", True] >= seconds["on_demand", False]
