@@ -207,6 +207,15 @@ def worker_count(args: argparse.Namespace) -> int | None:
     return workers
 
 
+def _other_kind(overrides: list[str]) -> str | None:
+    """The first override that picks a kind other than Atari (its `kind=` or `env=`)."""
+    for override in overrides:
+        key, _, value = override.partition("=")
+        if key.lstrip("+~") in ("kind", "env") and value != "atari":
+            return override
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--game", default="Pong", help="shorthand for the override game=...")
@@ -229,6 +238,14 @@ def main(argv: list[str] | None = None) -> int:
     from es_atari.core.noise import ensure_table, table_path
     from es_atari.core.validation import validate
 
+    other = _other_kind(args.overrides)
+    if other:  # another kind's run has its own benchmark
+        print(
+            f"error: {other} is not for this benchmark, which measures Atari games; valid: "
+            "kind=atari (the default); MuJoCo's: make bench-mujoco TASK=<task>",
+            file=sys.stderr,
+        )
+        return 2
     base = ("budget=local", "seed=0", f"game={hydra_value(args.game)}", *args.overrides)
     try:
         config = to_config(compose(base))

@@ -229,3 +229,12 @@ def test_make_reproduce_writes_where_no_committed_run_is_in_its_way():
         assert tracked.stdout == "", f"committed files under {top}: {tracked.stdout[:200]}"
         ignored = subprocess.run([*git, "check-ignore", "-q", f"{run_dir}/progress.csv"])
         assert ignored.returncode == 0, f"{run_dir} is not git-ignored"
+
+
+def test_the_atari_benchmark_names_another_kinds_in_one_line(capsys):
+    from es_atari import bench
+
+    assert bench.main(["kind=mujoco"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "kind=mujoco is not for this benchmark" in err, err
+    assert "make bench-mujoco TASK=" in err
