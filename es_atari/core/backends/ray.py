@@ -395,5 +395,5 @@ class RayBackend(Replacing):
         for slot in self._slots:
             _kill(slot)
         if self._started_ray:
-            ray.shutdown()
+            ray_connect.shutdown()
             self._started_ray = False

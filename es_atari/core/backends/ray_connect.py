@@ -2,7 +2,9 @@
 es_atari/core/backends/ray.py: the address resolved as Ray resolves it, probed over TCP, then
 ray.init in a thread while this one looks for a stop. An address that does not answer is one
 line naming it and what was tried; a failure leaves no Ray connected or started (a Ray call
-with none connected would start one: ray/_private/auto_init_hook.py, so none is made)."""
+with none connected would start one: ray/_private/auto_init_hook.py, so none is made). A local
+Ray (backend.address=null) dies with the thread that started it, so that thread lives until
+`shutdown`: the local Ray ends with the driver, SIGKILL included, and not before."""
 
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ import ray
 
 from es_atari.core.backends import CapacityError, StoppedAtStart
 
+_starters: list[threading.Event] = []  # set by shutdown(): a local Ray's starting thread ends
 POLL_S = 0.1  # how often a connect that waits looks for a stop (Ctrl-C, SIGTERM)
 VALID_ADDRESS = "auto (a cluster `ray start` made on this machine), host:port or ray://host:10001"
 
@@ -119,7 +122,7 @@ def _init_within(kwargs: dict[str, Any], address: str | None, timeout_s: float) 
     after it was given up, is shut down by its thread."""
     from es_atari.core.signals import signal_handlers_kept
 
-    done = threading.Event()
+    done, release = threading.Event(), threading.Event()
     outcome: dict[str, Any] = {"abandoned": False}  # and "error": what ray.init raised
     saved = os.environ.pop("RAY_ADDRESS", None) if address not in (None, "auto") else None
 
@@ -130,7 +133,15 @@ def _init_within(kwargs: dict[str, Any], address: str | None, timeout_s: float) 
             outcome["error"] = e
         if outcome["abandoned"] and ray.is_initialized():
             ray.shutdown()
+        # A local Ray's processes (its GCS, raylet) are killed when the thread that started
+        # them ends (PR_SET_PDEATHSIG: ray/_private/services.py, start_ray_process): this one
+        # lives until shutdown(), so that they end with this process, and not before
+        kept = kwargs["address"] == "local" and ray.is_initialized()
+        if kept:
+            _starters.append(release)
         done.set()
+        if kept:
+            release.wait()
 
     end = time.monotonic() + timeout_s
     with signal_handlers_kept(), _quiet_thread_warning():
@@ -149,8 +160,15 @@ def _init_within(kwargs: dict[str, Any], address: str | None, timeout_s: float) 
                 os.environ["RAY_ADDRESS"] = saved
     if (error := outcome.get("error")) is not None:
         if ray.is_initialized():
-            ray.shutdown()
+            shutdown()
         raise _refused(address, error) from None
+
+
+def shutdown() -> None:
+    """ray.shutdown(), then the thread that started a local Ray may end (see _init_within)."""
+    ray.shutdown()
+    while _starters:
+        _starters.pop().set()
 
 
 def _late(address: str | None, target: str, timeout_s: float) -> ConnectError:
