@@ -184,14 +184,21 @@ def run_generations(
         generation, cap, started = driver.generation, driver.episode_cap, time.perf_counter()
         indices = strategy.ask(params, generation, noise_size, n_params)  # ask
         done = kind.play(config, backend, Ask(generation, indices, cap, driver.kind_state))
+        played = time.perf_counter()
         used = indices[: done.pairs]  # every pair, unless a MuJoCo batch filled before its last
         # tell: each machine's workers compute the gradient once between them, then every
         # replica takes the step itself (es_atari/core/shared_gradient.py)
         split = backend.split("share_gradient", generation, used, done.returns_by_pair)
         fallbacks = said.count(split)  # workers not sharing in memory: said once, counted
+        split_at = time.perf_counter()
         shared = kind.broadcast(config, done.kind_state)  # with the returns: scalars, no theta
         infos = backend.broadcast("tell", generation, used, done.returns_by_pair, shared)
         info = _agreed(generation, infos)  # tell: every replica applied the same update
+        phases = {  # the driver's wall time in each: where a cluster's overhead goes
+            "play_s": round(played - started, 4),
+            "split_s": round(split_at - played, 4),
+            "tell_s": round(time.perf_counter() - split_at, 4),
+        }
 
         driver.generation += 1  # log
         driver.frames += done.frames
@@ -203,6 +210,7 @@ def run_generations(
         driver.episode_cap = strategy.next_episode_cap(cap, done.lengths, cap_rule)
         row = progress_row(driver, done, info, cap, backend, time.perf_counter() - started)
         row["shared_fallbacks"] = fallbacks
+        row |= phases
         board.write(row)  # before the log: a kill between the two leaves no logged row unseen
         progress.append(row)
         _log_generation(row, config)

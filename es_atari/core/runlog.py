@@ -110,7 +110,15 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "pop_length_median": "median of the same",
     "pop_length_p90": "90th percentile of the same",
     "pop_length_max": "longest population episode, agent steps",
+    "play_s": "the driver's wall seconds in this generation's evaluate step (tasks dealt, "
+    "results gathered); empty in rows logged while the column was absent, as the two below",
+    "split_s": "the driver's wall seconds sharing out the gradient (one round to every worker)",
+    "tell_s": "the driver's wall seconds in the tell (one round to every worker, each taking "
+    "the step). A checkpoint is written after the row: its time is in the step of wall_s to "
+    "the next row, not in generation_s",
 }
+# the phases of a generation that the driver times (loop.py), in order
+PHASE_COLUMNS = ("play_s", "split_s", "tell_s")
 # column -> the quantile of the population episodes' lengths it logs (loop.py)
 LENGTH_QUANTILES = {
     "pop_length_min": 0.0,
@@ -128,7 +136,8 @@ DROPPED_COLUMNS: tuple[str, ...] = ()
 # was measured before, so those rows leave it empty; shared_fallbacks came on 2026-12-24 too:
 # no fallback was counted before; maps and unused_episodes came on 2026-12-25: MuJoCo dealt in
 # waves then, whose count was not logged, and every episode played went into the batch; the
-# pop_length quantiles came on 2026-12-25 too: only the mean was logged before).
+# pop_length quantiles came on 2026-12-25 too: only the mean was logged before; the phases'
+# times, play_s, split_s and tell_s, came on 2026-12-25 too: they were not timed before).
 ADDED_COLUMNS: dict[str, str] = {
     "worker_failures": "0",
     "cpu_s": "",
@@ -136,6 +145,7 @@ ADDED_COLUMNS: dict[str, str] = {
     "maps": "",
     "unused_episodes": "0",
     **dict.fromkeys(LENGTH_QUANTILES, ""),
+    **dict.fromkeys(PHASE_COLUMNS, ""),
 }
 
 
