@@ -23,6 +23,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from es_atari.core.threads import THREAD_ENV
 from experiments.scaling_calibrate import calibrate
@@ -106,9 +107,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.generations < 1:
         parser.error(f"--generations={args.generations} is invalid; valid: an integer >= 1")
     began = time.perf_counter()
+    network: list[dict[str, Any]] = []
+    probe: dict[str, float] = {}
     if args.source:
         prior = json.loads(args.source.read_text())
         cal, validation = prior["calibration"], prior["validation"]
+        network, probe = (
+            prior.get("overhead_validation", []),
+            prior.get("overhead_validation_probe", {}),
+        )
+        if network:  # measured then; predicted by the model as it is now
+            from experiments.scaling_network import repredict
+
+            repredict(network, cal, probe)
     else:
         if not isolated():
             if os.environ.get(ISOLATED_MARK):
@@ -127,9 +138,16 @@ def main(argv: list[str] | None = None) -> int:
                 args.quick,
                 args.generations,
             )
+            from experiments.scaling_network import DELAYS_MS, NODES, overhead_validation
+
+            print("[validate] the overhead on an emulated network ...", flush=True)
+            nodes = [1, 2] if args.quick else list(NODES)
+            delays = list(DELAYS_MS[1:2] if args.quick else DELAYS_MS)
+            network, probe = overhead_validation(cal, nodes, delays, args.generations)
     print("[model] the workloads ...", flush=True)
     modelled = report(cal, 1 if args.quick else 3, args.cpus)
     result = {"workloads": modelled.pop("workloads"), "validation": validation, "calibration": cal}
+    result |= {"overhead_validation": network, "overhead_validation_probe": probe}
     result |= {"dealer_variants": {}} | modelled  # the sources and the sweeps
     result["runtime_s"] = time.perf_counter() - began
     if args.source:  # the calibration and the validation are the measuring run's, with its time

@@ -21,6 +21,7 @@ import os
 import pickle
 import statistics
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -355,6 +356,34 @@ def measure_pipes(tasks: int = 2000, reps: int = 3) -> dict[str, float]:
     return {"pipe_send_s": half, "pipe_recv_s": half, "pipe_worker_s": statistics.median(workers)}
 
 
+def measure_checkpoint(dim: int, reps: int = 5) -> float:
+    """A replica's checkpoint of a `dim`-parameter theta (checkpoint.save_replica_state: its
+    theta and Adam moments, written, fsynced and hashed) in a temporary directory on the
+    file system that holds the current directory: the median."""
+    import tempfile
+
+    from es_atari.core import checkpoint, strategy
+
+    state = strategy.init_state(np.zeros(dim, dtype=np.float32))
+    times = []
+    with tempfile.TemporaryDirectory(dir=".") as tmp:
+        for i in range(reps + 1):
+            began = time.perf_counter()
+            checkpoint.save_replica_state(Path(tmp) / f"{i}.npz", state, np.zeros(4))
+            if i:
+                times.append(time.perf_counter() - began)
+    return statistics.median(times)
+
+
+def measure_checkpoints() -> dict[str, Any]:
+    return {
+        "atari_paper": measure_checkpoint(ATARI_DIM),
+        "humanoid": measure_checkpoint(HUMANOID_DIM),
+        "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "load": load(),
+    }
+
+
 def calibrate(quick: bool, latency_s: float, fetch_bps: float, cores: int) -> dict[str, Any]:
     """Every measurement, and the assumptions the model adds to them."""
     import experiments.scaling_calibrate as cal
@@ -382,6 +411,8 @@ def calibrate(quick: bool, latency_s: float, fetch_bps: float, cores: int) -> di
     )
     print("[calibrate] a node pool's pipes ...", flush=True)
     out["pipes"] = cal.measure_pipes(reps=reps)
+    print("[calibrate] a replica's checkpoint ...", flush=True)
+    out["checkpoint_s"] = cal.measure_checkpoints()
     out["assumed"] = {
         "latency_s": latency_s,
         "fetch_bytes_per_s": fetch_bps,

@@ -23,7 +23,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from experiments.scaling_model import Generation, Serial, timings
+from experiments.scaling_model import ONE_ROUND, Generation, Rounds, Serial, timings
 
 DIVISOR = 2  # a range is at most remaining // (DIVISOR x dealers below)
 IN_FLIGHT = 2  # ranges (chunks, for actors) in flight per child
@@ -58,6 +58,11 @@ class Node:
             for i, child in enumerate(children):
                 child.parent, child.index = self, i
 
+    def take_call(self, then: Callable[[], None]) -> None:
+        """A Ray call arrives at this dealer (an actor): what taking it costs, as an actor's."""
+        c = self.gen.costs
+        self.server.submit(c.actor_call_s + c.daemon_call_s, then)
+
     def give(self, ids: list[int], done: Callable[[], None]) -> None:
         """A range arrives: `done` when every task of it is done."""
         rid = next(self._ranges)
@@ -76,7 +81,10 @@ class Node:
         if parent and feed and not self.asking and len(self.pool) < feed * self.actors_below:
             self.asking = True  # running low: one message up asks for a range more
             c, sim = self.gen.costs, self.gen.sim
-            sim.after(c.latency_s, lambda: parent.server.submit(c.get_s, parent.asked(self)))
+            sim.after(
+                parent.latency(self.index),
+                lambda: parent.server.submit(c.get_s, parent.asked(self)),
+            )
 
     def asked(self, child: Node) -> Callable[[], None]:
         def deal() -> None:
@@ -86,6 +94,12 @@ class Node:
 
         return deal
 
+    def latency(self, i: int) -> float:
+        """One message to child i or back: none between the driver and its own machine's
+        dealer when the generation says so (`local_first`), a network's otherwise."""
+        local = self.gen.local_first and self is self.gen.root and i == 0 and self.children[0].leaf
+        return 0.0 if local else self.gen.costs.latency_s
+
     def deal(self, i: int) -> None:
         c, sim = self.gen.costs, self.gen.sim
         k = max(self.floor[i], len(self.pool) // (self.divisor * len(self.children)))
@@ -94,7 +108,7 @@ class Node:
         self.ranges_dealt += 1
         child = self.children[i]
         self.ranges[i] += 1
-        back = lambda: sim.after(c.latency_s, lambda: self.back(i, ids))  # noqa: E731
+        back = lambda: sim.after(self.latency(i), lambda: self.back(i, ids))  # noqa: E731
         if self.pipes:  # the pool's pipes: their measured costs, no Ray call, no latency
             work = float(self.gen.episodes[ids].sum()) + c.pipe_worker_s
             back = lambda: self.back(i, ids)  # noqa: E731
@@ -104,10 +118,10 @@ class Node:
         if self.leaf:
             work = float(self.gen.episodes[ids].sum())
             arrive = lambda: self.gen._call(child, work, back)  # noqa: E731
-        else:
-            arrive = lambda: child.give(ids, back)  # noqa: E731
+        else:  # the dealer takes the Ray call (its own and its daemons' cost), then deals
+            arrive = lambda: child.take_call(lambda: child.give(ids, back))  # noqa: E731
         self.server.submit(
-            c.submit_s + c.chunk_task_s * (len(ids) - 1), lambda: sim.after(c.latency_s, arrive)
+            c.submit_s + c.chunk_task_s * (len(ids) - 1), lambda: sim.after(self.latency(i), arrive)
         )
 
     def back(self, i: int, ids: list[int]) -> None:
@@ -137,7 +151,13 @@ class Node:
         gen, c, sim = self.gen, self.gen.costs, self.gen.sim
         if self.leaf:  # a machine's dealer: fetch the object once, then as `after` does
             view = gen._pool("after") if self.pipes else gen  # a node pool: by its pipes
-            sim.after(c.fetch_s, lambda: view._tell(self.server, self.children, done, fetch=False))
+            local = self.parent is not None and self.parent.latency(self.index) == 0.0
+            sim.after(
+                0.0 if local else c.fetch_s,
+                lambda: self.take_call(
+                    lambda: view._tell(self.server, self.children, done, fetch=False)
+                ),
+            )
             return
         state = {"left": len(self.children)}
 
@@ -146,12 +166,15 @@ class Node:
             if state["left"] == 0:
                 done()
 
-        def answer() -> None:
-            sim.after(c.latency_s, lambda: self.server.submit(c.bcast_get_s, answered))
+        def answer(i: int) -> Callable[[], None]:
+            return lambda: sim.after(
+                self.latency(i), lambda: self.server.submit(c.bcast_get_s, answered)
+            )
 
-        for child in self.children:
+        for i, child in enumerate(self.children):
             self.server.submit(
-                c.ref_submit_s, lambda ch=child: sim.after(c.latency_s, lambda: ch.tell(answer))
+                c.ref_submit_s,
+                lambda ch=child, i=i: sim.after(self.latency(i), lambda: ch.tell(answer(i))),
             )
 
 
@@ -168,13 +191,17 @@ class DealerGeneration(Generation):
         feed: float = FEED,
         divisor: int = DIVISOR,
         pipes: bool = False,
+        rounds: Rounds = ONE_ROUND,
+        local_first: bool = False,
     ) -> None:
         """`workload`: Generation's layout, costs, update and episodes. `divisor`: the
         driver's ranges are remaining // (divisor x dealers); `pipes`: each machine's dealer is
         a node pool, dealing a task at a time to each replica by its pipes (their measured
-        costs), as the backend's pool per node does."""
-        super().__init__(*workload, "after", chunks=chunks)
-        self.pipes = pipes
+        costs), as the backend's pool per node does; `rounds`: what follows the map
+        (scaling_model.Rounds); `local_first`: the driver on the first machine, its messages
+        to that machine's dealer through no network (the validation's head node)."""
+        super().__init__(*workload, "after", chunks=chunks, rounds=rounds)
+        self.pipes, self.local_first = pipes, local_first  # local_first: the driver's machine
         self.feed = feed  # a dealer with under feed x its actors' tasks undealt asks for more
         self.floor = floor  # a dealer's range is at least floor x the actors below it
         machines = [
@@ -197,16 +224,19 @@ class DealerGeneration(Generation):
         def told() -> None:
             self.marks["tell"] = self.sim.now
 
+        def one_round(done: Callable[[], None]) -> None:  # each put once, sent down the tree
+            self.driver.submit(self.costs.put_s, lambda: None)
+            self.root.tell(done)
+
         def mapped() -> None:
             self.marks["map"] = self.sim.now
             self.marks["driver_map_cpu"] = self.driver.cpu_s
-            self.driver.submit(self.costs.put_s, lambda: None)
-            self.root.tell(told)
+            self.after_map(one_round, told)
 
         self.root.give(list(range(len(self.episodes))), mapped)
         self.sim.run()
         return {
-            **timings(self.marks, self.update_s, self.driver.cpu_s),
+            **timings(self.marks, self.update_s, self.driver.cpu_s, self.rounds.checkpoint_every),
             "driver_ranges": self.root.ranges_dealt,
             "dealer_cpu_s_max": max(n.server.cpu_s for n in self.nodes[1:]),
         }

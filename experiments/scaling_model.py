@@ -27,7 +27,7 @@ import numpy as np
 
 from experiments.scaling_engine import Machine, Serial, Sim
 
-__all__ = ["Costs", "Generation", "Layout", "Machine", "Serial", "Sim", "Update"]
+__all__ = ["Costs", "Generation", "Layout", "Machine", "Rounds", "Serial", "Sim", "Update"]
 DESIGNS = ("before", "after")
 
 _none: Callable[[], None] = lambda: None  # noqa: E731
@@ -70,14 +70,35 @@ class Update:
 
 
 @dataclass(frozen=True)
+class Rounds:
+    """What follows the map (es_atari/core/loop.py): `split`, the gradient's round (each
+    machine's replicas compute their parts) apart from the tell's (each its Adam step); a
+    checkpoint every `checkpoint_every` generations (0: none): one call to the first replica,
+    `save_s` of its work, then a round to every other (ray.py `_call_first`, restart_from),
+    its time spread over `checkpoint_every` generations. The default: one round, the tell."""
+
+    split: bool = False
+    checkpoint_every: int = 0
+    save_s: float = 0.0
+
+
+ONE_ROUND = Rounds()  # the tell alone: the model's generations before the loop's rounds
+
+
+@dataclass(frozen=True)
 class Layout:
     """`actors` actors spread over `machines` machines of `cores` cores each (round robin, as
-    Ray's SPREAD); the driver on a machine of its own unless `driver_shares` (all on one)."""
+    Ray's SPREAD); the driver on a machine of its own unless `driver_shares` (all on one).
+    `one_box`: the machines are namespaces of one box whose `cores` they all share (the
+    emulated network's, experiments/scaling_network.py); with `last_apart` > 0 the last of
+    them has that many cores of its own instead (a node throttled by a cgroup's quota)."""
 
     actors: int
     machines: int
     cores: float
     driver_shares: bool = False
+    one_box: bool = False
+    last_apart: float = 0.0
 
     def machine_of(self, actor: int) -> int:
         return actor % self.machines
@@ -98,11 +119,13 @@ class Generation:
         design: str,
         dealers: bool = False,
         chunks: int = 2,
+        rounds: Rounds = ONE_ROUND,
     ) -> None:
         if design not in DESIGNS:
             raise ValueError(f"design={design!r}; valid: {', '.join(DESIGNS)}")
         self.layout, self.costs, self.update, self.design = layout, costs, update, design
         self.dealers, self.chunks = dealers and design == "after", chunks
+        self.rounds, self.stage = rounds, "both"  # stage: the update work of this round
         self.episodes = np.asarray(episodes, dtype=float)
         self.sim, self.marks = Sim(), {}
         counts = np.bincount([layout.machine_of(a) for a in range(layout.actors)])
@@ -110,7 +133,12 @@ class Generation:
             list(range(m, layout.actors, layout.machines)) for m in range(len(counts))
         ]
         idle = costs.idle_actor_cores
-        self.machines = [Machine(self.sim, layout.cores, idle * n) for n in counts]
+        if layout.one_box:
+            self.machines = [Machine(self.sim, layout.cores, idle * layout.actors)] * len(counts)
+            if layout.last_apart:
+                self.machines[-1] = Machine(self.sim, layout.last_apart)
+        else:
+            self.machines = [Machine(self.sim, layout.cores, idle * n) for n in counts]
         self.raylets = [Serial(m) for m in self.machines]
         self.actors = [
             Serial(self.machines[layout.machine_of(a)], priority=False)
@@ -220,6 +248,17 @@ class Generation:
             part = u.full_s / len(group) * u.slowdown(k)
             adam = u.adam_s * u.slowdown(k)
             getattr(self, "update_view", self).update_s = part + adam  # a pool view's too
+            if self.stage != "both":  # a round of its own: each replica its part, or its step
+                work = {"split": part, "tell": adam}.get(self.stage, 0.0)
+                for a in group:
+
+                    def own(a: int = a, m: int = m, work: float = work) -> None:
+                        if m not in ready:
+                            ready[m] = sim.now + (c.fetch_s if fetch else 0.0)
+                        sim.at(max(sim.now, ready[m]), lambda: self._call(a, work, reply[a]))
+
+                    server.submit(c.ref_submit_s, lambda f=own: sim.after(c.latency_s, f))
+                continue
 
             def part_done(m: int = m, group: list[int] = group, adam: float = adam) -> None:
                 parts_done[m] = parts_done.get(m, 0) + 1
@@ -294,23 +333,56 @@ class Generation:
         self.update_s = 0.0
         everyone = list(range(self.layout.actors))
 
+        def one_round(done: Callable[[], None]) -> None:
+            if self.dealers:
+                self._by_dealers("tell", done)
+            else:
+                self._tell(self.driver, everyone, done, fetch=True)
+
         def told() -> None:
             self.marks["tell"] = self.sim.now
 
         def mapped() -> None:
             self.marks["map"] = self.sim.now
             self.marks["driver_map_cpu"] = self.driver.cpu_s
-            if self.dealers:
-                self._by_dealers("tell", told)
-            else:
-                self._tell(self.driver, everyone, told, fetch=True)
+            self.after_map(one_round, told)
 
         if self.dealers:
             self._by_dealers("map", mapped)
         else:
             self._map(self.driver, everyone, list(range(len(self.episodes))), mapped)
         self.sim.run()
-        return timings(self.marks, self.update_s, self.driver.cpu_s)
+        return timings(self.marks, self.update_s, self.driver.cpu_s, self.rounds.checkpoint_every)
+
+    def after_map(self, one_round: Callable[[Callable[[], None]], None], told: Callable) -> None:
+        """The rounds of `self.rounds` after the map, then `told`: the split's, the tell's
+        and, when due, the checkpoint's (its call to the first replica, then a round)."""
+        r, c, sim = self.rounds, self.costs, self.sim
+        stages = ["split", "tell"] if r.split else ["both"]
+        first = 0.0 if getattr(self, "local_first", False) else c.latency_s  # replica 0's
+
+        def checkpoint() -> None:
+            self.marks["tell_end"] = sim.now
+            if not r.checkpoint_every:
+                return told()
+
+            def saved() -> None:
+                self.stage = "none"
+                sim.after(first, lambda: self.driver.submit(c.get_s, lambda: one_round(told)))
+
+            self.driver.submit(
+                c.submit_s, lambda: sim.after(first, lambda: self._call(0, r.save_s, saved))
+            )
+
+        def next_stage() -> None:
+            if not stages:
+                return checkpoint()
+            self.stage = stages.pop(0)
+            if self.stage == "tell":
+                self.marks["split"] = sim.now
+            one_round(next_stage)
+
+        next_stage()
 
 
 def lpt_makespan(episodes: Sequence[float], cpus: int) -> float:
@@ -321,11 +393,19 @@ def lpt_makespan(episodes: Sequence[float], cpus: int) -> float:
     return max(loads)
 
 
-def timings(marks: dict[str, float], update_s: float, driver_cpu_s: float) -> dict[str, float]:
-    return {  # a simulated generation's row: its end, the map's and the tell's, the driver's CPU
-        "seconds_per_generation": marks["tell"],
+def timings(
+    marks: dict[str, float], update_s: float, driver_cpu_s: float, every: int = 0
+) -> dict[str, float]:
+    """A simulated generation's row: its end, the map's and the tell's, the driver's CPU. A
+    checkpoint (after `tell_end`) is spread over the `every` generations it comes once in."""
+    end = marks["tell"]
+    if every and "tell_end" in marks:
+        end = marks["tell_end"] + (marks["tell"] - marks["tell_end"]) / every
+    return {
+        "seconds_per_generation": end,
         "map_s": marks["map"],
-        "tell_s": marks["tell"] - marks["map"],
+        "tell_s": end - marks["map"],
+        "checkpoint_s": marks["tell"] - marks.get("tell_end", marks["tell"]),
         "update_s": update_s,
         "driver_cpu_s": driver_cpu_s,
         "driver_map_busy": marks["driver_map_cpu"] / max(1e-12, marks["map"]),

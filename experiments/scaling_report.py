@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 
 from experiments.scaling_cluster import LATENCY_S, model_costs, model_update, rows_for
-from experiments.scaling_model import Costs, Update
+from experiments.scaling_model import Costs, Rounds, Update
 from experiments.scaling_speedup import speedup_rows
 from experiments.scaling_sweep import cost_sensitivity, episode_lengths, ten_thousand, variants
-from experiments.scaling_workloads import workloads
+from experiments.scaling_workloads import BUDGETS, checkpoint_every, workloads
 
 
 def report(
@@ -52,8 +52,22 @@ def report(
     on_1440 = sweep and 1440 in cpus  # the sweeps at 1,440 CPUs beside the `at_1440` above
     out["cost_sensitivity"] = cost_sensitivity(works, costs_of) if on_1440 else []
     out["humanoid_episode_lengths"] = episode_lengths(works, costs_of) if on_1440 else []
-    out["speedup"] = speedup_rows(works, costs_of) if sweep else []
+    out["speedup"] = speedup_rows(works, costs_of, rounds_of(cal)) if sweep else []
     return out
+
+
+def rounds_of(cal: dict[str, Any]) -> dict[str, Rounds]:
+    """Each workload's rounds after the map, as the loop plays them: the split's, the tell's
+    and its budget's checkpoints at the replica's measured save (measured now where the
+    calibration is from before it was)."""
+    if "checkpoint_s" not in cal:
+        from experiments.scaling_calibrate import measure_checkpoints
+
+        cal["checkpoint_s"] = measure_checkpoints()
+    return {
+        base: Rounds(True, checkpoint_every(budget), cal["checkpoint_s"][base])
+        for base, budget in BUDGETS.items()
+    }
 
 
 def figure(result: dict[str, Any], path: Path) -> None:

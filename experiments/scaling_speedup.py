@@ -28,7 +28,7 @@ import numpy as np
 
 from experiments import scaling_cluster as sc
 from experiments.scaling_dealers import DealerGeneration
-from experiments.scaling_model import Generation, lpt_makespan
+from experiments.scaling_model import Generation, Rounds, lpt_makespan
 
 BASE_CPUS = 18  # one machine of the paper's (Figure 1)
 SPEEDUP_CPUS = (720, 1440, 10_000)  # the paper's Atari and Humanoid clusters, and 10,000
@@ -49,10 +49,13 @@ def _mean_time(schedule: Any, gens: Sequence[Any], cpus: int) -> float:
     return float(np.mean([schedule(np.asarray(e), cpus) for e in gens]))
 
 
-def generation_s(design: str, cpus: int, work: Any, costs: Any, upd: Any, slow: bool) -> float:
+def generation_s(
+    design: str, cpus: int, work: Any, costs: Any, upd: Any, slow: bool, rounds: Rounds
+) -> float:
     layout = sc.layout_for(cpus)
     if design == "equal_shares":
-        model: Any = Generation(layout, costs, upd, work, "after", True, sc.chunk_divisor())
+        divisor = sc.chunk_divisor()
+        model: Any = Generation(layout, costs, upd, work, "after", True, divisor, rounds)
     else:
         divisor = sc.chunk_divisor()
         model = DealerGeneration(
@@ -65,6 +68,7 @@ def generation_s(design: str, cpus: int, work: Any, costs: Any, upd: Any, slow: 
             divisor=divisor,
             pipes=True,
             feed=0.0,  # a pool asks for nothing: its next range comes with its calls' answers
+            rounds=rounds,
         )
     if slow and len(model.machines) > 1:
         model.machines[-1].cores *= SLOW_NODE  # its actors run at 0.95 of a core each
@@ -72,27 +76,39 @@ def generation_s(design: str, cpus: int, work: Any, costs: Any, upd: Any, slow: 
 
 
 def speedup_rows(
-    works: dict[str, Any], costs_of: dict[str, tuple], cpus: Sequence[int] = SPEEDUP_CPUS
+    works: dict[str, Any],
+    costs_of: dict[str, tuple],
+    rounds_of: dict[str, Rounds],
+    cpus: Sequence[int] = SPEEDUP_CPUS,
 ) -> list[dict[str, Any]]:
     """A row per workload (an Atari game each), CPU count and design, plus a slow_node row
-    per design at each CPU count: `speedup` over one 18-CPU machine and the two bounds."""
+    per design at each CPU count: `speedup` over one 18-CPU machine and the two bounds; every
+    generation with the loop's rounds after its map (`rounds_of`: the split, the tell and the
+    budget's checkpoints)."""
     rows = []
     for name, work in works.items():
         base, _, game = name.partition("/")
         costs, upd = costs_of[base]
+        rounds = rounds_of[base]
         gens = work["episodes"]
 
         greedy_18 = _mean_time(greedy_makespan, gens, BASE_CPUS)
         lpt_18 = _mean_time(lpt_makespan, gens, BASE_CPUS)
         for design in DESIGNS:
             base_s = float(
-                np.mean([generation_s(design, BASE_CPUS, e, costs, upd, False) for e in gens])
+                np.mean(
+                    [generation_s(design, BASE_CPUS, e, costs, upd, False, rounds) for e in gens]
+                )
             )
             for n in cpus:
                 bound_greedy = greedy_18 / _mean_time(greedy_makespan, gens, n)
                 bound_lpt = lpt_18 / _mean_time(lpt_makespan, gens, n)
                 for slow in (False, True):
-                    t = float(np.mean([generation_s(design, n, e, costs, upd, slow) for e in gens]))
+                    t = float(
+                        np.mean(
+                            [generation_s(design, n, e, costs, upd, slow, rounds) for e in gens]
+                        )
+                    )
                     row = {
                         "workload": base,
                         "game": game or None,

@@ -108,6 +108,16 @@ def workloads(samples: int) -> dict[str, Any]:
     return out
 
 
+def checkpoint_every(budget: str) -> int:
+    """Generations between checkpoints in the budget a workload stands for (its conf file)."""
+    from omegaconf import OmegaConf
+
+    return int(OmegaConf.load(ROOT / f"es_atari/conf/budget/{budget}.yaml").checkpoint.every)
+
+
+BUDGETS = {"atari_paper": "paper", "humanoid": "humanoid_paper"}  # each workload's budget
+
+
 def tell_message(population: int, dim: int) -> tuple:
     """The tell a generation of `population` broadcasts (a call, its noise indices and
     returns), for measuring the broadcast of a workload's size."""

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from experiments import scaling_cluster, scaling_report, scaling_workloads
-from experiments.scaling_model import Costs, Layout, Update, lpt_makespan
+from experiments.scaling_model import Costs, Layout, Rounds, Update, lpt_makespan
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -294,7 +294,8 @@ def test_speedup_rows_count_from_one_machine_and_carry_both_bounds():
     from experiments.scaling_speedup import speedup_rows
 
     episodes = [np.random.default_rng(1).gamma(4.0, 0.1, size=400)]
-    rows = speedup_rows({"w": {"episodes": episodes}}, {"w": (Costs(), Update())}, cpus=(72,))
+    plain = {"w": Rounds()}
+    rows = speedup_rows({"w": {"episodes": episodes}}, {"w": (Costs(), Update())}, plain, (72,))
     assert {(r["design"], r["slow_node"]) for r in rows} == {
         (d, s) for d in ("equal_shares", "on_demand") for s in (False, True)
     }
@@ -303,7 +304,61 @@ def test_speedup_rows_count_from_one_machine_and_carry_both_bounds():
     # equal episodes: every machine's equal share ends together, so the slow one's ends last;
     # fed on demand, the slow machine takes fewer ranges
     equal = [np.full(400, 0.1)]
-    rows = speedup_rows({"w": {"episodes": equal}}, {"w": (Costs(), Update())}, cpus=(72,))
+    rows = speedup_rows({"w": {"episodes": equal}}, {"w": (Costs(), Update())}, plain, (72,))
     seconds = {(r["design"], r["slow_node"]): r["seconds_per_generation"] for r in rows}
     assert seconds["equal_shares", True] > seconds["equal_shares", False]
     assert seconds["on_demand", True] >= seconds["on_demand", False]
+
+
+@pytest.mark.parametrize("dealers", [False, True])
+def test_the_loops_rounds_each_cost_their_round_trips_once(dealers):
+    """With only latency L between machines (a node's pipes: next to free): the split is a
+    round to every machine and back (2 L) more than the tell alone; a checkpoint is a call to
+    the first replica (2 L and its save) and a round (2 L), spread over the generations it
+    comes once in."""
+    from experiments.scaling_dealers import DealerGeneration
+
+    latency, save = 0.01, 0.3
+    layout = Layout(8, 4, 2.0)
+    episodes = np.full(32, 0.05)
+
+    pipes = dict.fromkeys(("pipe_send_s", "pipe_recv_s", "pipe_worker_s"), 1e-12)
+
+    def seconds(rounds: Rounds) -> float:
+        costs = Costs(latency_s=latency, **pipes)
+        if dealers:
+            model = DealerGeneration(layout, costs, Update(), episodes, pipes=True, rounds=rounds)
+        else:
+            model = scaling_cluster.Generation(
+                layout, costs, Update(), episodes, "after", True, rounds=rounds
+            )
+        return model.run()["seconds_per_generation"]
+
+    tell = seconds(Rounds())
+    assert seconds(Rounds(split=True)) == pytest.approx(tell + 2 * latency)
+    every_1 = seconds(Rounds(split=True, checkpoint_every=1, save_s=save))
+    assert every_1 == pytest.approx(tell + 2 * latency + 4 * latency + save)
+    every_2 = seconds(Rounds(split=True, checkpoint_every=2, save_s=save))
+    assert every_2 == pytest.approx(tell + 2 * latency + (4 * latency + save) / 2)
+
+
+def test_the_drivers_own_machine_is_dealt_through_no_network():
+    from experiments.scaling_dealers import DealerGeneration
+
+    episodes = np.full(16, 0.05)
+
+    pipes = dict.fromkeys(("pipe_send_s", "pipe_recv_s", "pipe_worker_s"), 1e-12)
+
+    def seconds(local: bool) -> float:
+        model = DealerGeneration(
+            Layout(2, 1, 2.0),
+            Costs(latency_s=0.01, **pipes),
+            Update(),
+            episodes,
+            pipes=True,
+            local_first=local,
+        )
+        return model.run()["seconds_per_generation"]
+
+    assert seconds(True) == pytest.approx(16 * 0.05 / 2, abs=1e-9)  # the episodes alone
+    assert seconds(False) > seconds(True) + 0.02  # a round trip at least
