@@ -9,8 +9,8 @@ measured and the load average when it was (a shared 2-core machine: medians of r
     (every thread of the driver's process), of a submit alone, per chunk of k tasks, the
     broadcast by value and by reference (one ray.put), ray.wait per call in flight, the actors'
     and Ray's daemons' CPU per call, an idle actor's CPU, and an actor's start;
-  * a node pool's pipes (its dealer's and replicas' CPU per task), and the cores this process's
-    children get here now (two spinning processes at Ray's niceness): the validation's machine.
+  * a node pool's pipes, the cores this process's children get here now (the validation's
+    machine), and a replica's checkpoint (experiments/scaling_files.py).
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ import os
 import pickle
 import statistics
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from experiments.scaling_files import measure_checkpoints
 from experiments.scaling_standin import POPULATION, SpinTask, SpinWorker, small_update_s
 from experiments.scaling_workloads import ATARI_DIM, HUMANOID_DIM, tell_message
 
@@ -332,9 +332,8 @@ def measure_ray(messages: dict[str, tuple], reps: int = 5) -> dict[str, Any]:
 
 
 def measure_pipes(tasks: int = 2000, reps: int = 3) -> dict[str, float]:
-    """A node pool's costs (backend.replicas_per_actor: es_atari/core/backends/pool.py in an
-    actor): maps of zero-work tasks on a 2-worker pool, dealt one at a time as the pool deals;
-    the dealer's CPU per task (half to send, half to receive) and the replicas' (psutil)."""
+    """A node pool's costs (es_atari/core/backends/pool.py): zero-work maps on 2 workers, dealt
+    a task at a time; the dealer's CPU per task (half each way) and the replicas' (psutil)."""
     import psutil
 
     from es_atari.core.backends.pool import PoolBackend
@@ -354,34 +353,6 @@ def measure_pipes(tasks: int = 2000, reps: int = 3) -> dict[str, float]:
         pool.close()
     half = statistics.median(dealer) / 2
     return {"pipe_send_s": half, "pipe_recv_s": half, "pipe_worker_s": statistics.median(workers)}
-
-
-def measure_checkpoint(dim: int, reps: int = 5) -> float:
-    """A replica's checkpoint of a `dim`-parameter theta (checkpoint.save_replica_state: its
-    theta and Adam moments, written, fsynced and hashed) in a temporary directory on the
-    file system that holds the current directory: the median."""
-    import tempfile
-
-    from es_atari.core import checkpoint, strategy
-
-    state = strategy.init_state(np.zeros(dim, dtype=np.float32))
-    times = []
-    with tempfile.TemporaryDirectory(dir=".") as tmp:
-        for i in range(reps + 1):
-            began = time.perf_counter()
-            checkpoint.save_replica_state(Path(tmp) / f"{i}.npz", state, np.zeros(4))
-            if i:
-                times.append(time.perf_counter() - began)
-    return statistics.median(times)
-
-
-def measure_checkpoints() -> dict[str, Any]:
-    return {
-        "atari_paper": measure_checkpoint(ATARI_DIM),
-        "humanoid": measure_checkpoint(HUMANOID_DIM),
-        "started": time.strftime("%Y-%m-%d %H:%M:%S"),
-        "load": load(),
-    }
 
 
 def calibrate(quick: bool, latency_s: float, fetch_bps: float, cores: int) -> dict[str, Any]:
@@ -406,13 +377,11 @@ def calibrate(quick: bool, latency_s: float, fetch_bps: float, cores: int) -> di
     out["ray"]["replay_s"] = {
         k: u["gradient_1_s"] + u["adam_1_s"] for k, u in out["update"].items()
     }
-    out["ray"]["replay_how"] = (
-        "a replacement replays one update per generation since the checkpoint"
-    )
+    out["ray"]["replay_how"] = "a replacement replays one update a generation since the checkpoint"
     print("[calibrate] a node pool's pipes ...", flush=True)
     out["pipes"] = cal.measure_pipes(reps=reps)
     print("[calibrate] a replica's checkpoint ...", flush=True)
-    out["checkpoint_s"] = cal.measure_checkpoints()
+    out["checkpoint_s"] = measure_checkpoints()
     out["assumed"] = {
         "latency_s": latency_s,
         "fetch_bytes_per_s": fetch_bps,

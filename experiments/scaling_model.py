@@ -18,16 +18,26 @@ actors share what is left, at most a core each; a message takes `latency_s`.
 from __future__ import annotations
 
 import copy
-import heapq
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from experiments.scaling_engine import Machine, Serial, Sim
+from experiments.scaling_engine import Machine, Serial, Sim, lpt_makespan, timings
 
-__all__ = ["Costs", "Generation", "Layout", "Machine", "Rounds", "Serial", "Sim", "Update"]
+__all__ = [
+    "Costs",
+    "Generation",
+    "Layout",
+    "Machine",
+    "Rounds",
+    "Serial",
+    "Sim",
+    "Update",
+    "lpt_makespan",
+    "timings",
+]
 DESIGNS = ("before", "after")
 
 _none: Callable[[], None] = lambda: None  # noqa: E731
@@ -383,30 +393,3 @@ class Generation:
             one_round(next_stage)
 
         next_stage()
-
-
-def lpt_makespan(episodes: Sequence[float], cpus: int) -> float:
-    """The ideal schedule's length: episodes longest first, each to the least loaded CPU."""
-    loads = [0.0] * max(1, min(cpus, len(episodes)))  # all 0: a heap already
-    for e in sorted(episodes, reverse=True):
-        heapq.heapreplace(loads, loads[0] + e)
-    return max(loads)
-
-
-def timings(
-    marks: dict[str, float], update_s: float, driver_cpu_s: float, every: int = 0
-) -> dict[str, float]:
-    """A simulated generation's row: its end, the map's and the tell's, the driver's CPU. A
-    checkpoint (after `tell_end`) is spread over the `every` generations it comes once in."""
-    end = marks["tell"]
-    if every and "tell_end" in marks:
-        end = marks["tell_end"] + (marks["tell"] - marks["tell_end"]) / every
-    return {
-        "seconds_per_generation": end,
-        "map_s": marks["map"],
-        "tell_s": end - marks["map"],
-        "checkpoint_s": marks["tell"] - marks.get("tell_end", marks["tell"]),
-        "update_s": update_s,
-        "driver_cpu_s": driver_cpu_s,
-        "driver_map_busy": marks["driver_map_cpu"] / max(1e-12, marks["map"]),
-    }

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments import scaling_network
+from experiments import scaling_netns, scaling_network
 
 ROOT = Path(__file__).resolve().parents[1]
 needs_namespaces = pytest.mark.skipif(
@@ -23,11 +23,11 @@ needs_namespaces = pytest.mark.skipif(
 @pytest.mark.skipif(not (shutil.which("cc") or shutil.which("gcc")), reason="no C compiler")
 def test_the_switch_holds_every_frame_for_its_delay(tmp_path):
     """Two machines on the switch: a TCP round trip is two frames' delays more than without."""
-    env = scaling_network.environment(tmp_path)
-    with scaling_network.cluster(2, tmp_path) as (machines, switch):
-        quick = scaling_network.round_trip_s(machines[0], machines[1], env)
+    env = scaling_netns.environment(tmp_path)
+    with scaling_netns.cluster(2, tmp_path) as (machines, switch):
+        quick = scaling_netns.round_trip_s(machines[0], machines[1], env)
         switch.delay(5.0)
-        held = scaling_network.round_trip_s(machines[0], machines[1], env)
+        held = scaling_netns.round_trip_s(machines[0], machines[1], env)
     assert quick < 0.004
     assert 0.010 <= held < 0.010 + 0.004 + quick  # 2 x 5 ms, and little besides
     leftover = [m.proc.poll() is None for m in machines] + [switch.proc.poll() is None]
