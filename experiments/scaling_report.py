@@ -61,7 +61,7 @@ def rounds_of(cal: dict[str, Any]) -> dict[str, Rounds]:
     and its budget's checkpoints at the replica's measured save (measured now where the
     calibration is from before it was)."""
     if "checkpoint_s" not in cal:
-        from experiments.scaling_calibrate import measure_checkpoints
+        from experiments.scaling_files import measure_checkpoints
 
         cal["checkpoint_s"] = measure_checkpoints()
     return {
