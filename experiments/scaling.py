@@ -35,7 +35,7 @@ from experiments.scaling_cluster import (
     model_costs,
 )
 from experiments.scaling_model import Update
-from experiments.scaling_report import figure, report, summary
+from experiments.scaling_report import figure, report, speedup_only, summary
 from experiments.scaling_workloads import ROOT
 
 ISOLATED_MARK = "ES_ATARI_SCALING_NS"
@@ -101,9 +101,16 @@ def main(argv: list[str] | None = None) -> int:
         help="reuse this JSON's calibration and validation (no Ray): the model again",
     )
     parser.add_argument("--generations", type=int, default=3, help="measured per setting")
+    parser.add_argument(
+        "--speedup-only",
+        action="store_true",
+        help="with --from: model the speedup rows again, keep every other key of the JSON",
+    )
     args = parser.parse_args(argv)
     if args.source and not args.source.is_file():
         parser.error(f"--from={str(args.source)!r} is not a file")
+    if args.speedup_only and not args.source:
+        parser.error("--speedup-only needs --from (the JSON whose other rows it keeps)")
     if args.generations < 1:
         parser.error(f"--generations={args.generations} is invalid; valid: an integer >= 1")
     began = time.perf_counter()
@@ -145,7 +152,15 @@ def main(argv: list[str] | None = None) -> int:
             delays = list(DELAYS_MS[1:2] if args.quick else DELAYS_MS)
             network, probe = overhead_validation(cal, nodes, delays, args.generations)
     print("[model] the workloads ...", flush=True)
-    modelled = report(cal, 1 if args.quick else 3, args.cpus)
+    if args.speedup_only:
+        modelled = {k: v for k, v in prior.items() if k not in ("validation", "calibration")}
+        modelled |= speedup_only(cal, 1 if args.quick else 3)
+        modelled.pop("overhead_validation", None)
+        modelled.pop("overhead_validation_probe", None)
+        modelled.pop("runtime_s", None)
+        modelled.pop("modelled_from", None)
+    else:
+        modelled = report(cal, 1 if args.quick else 3, args.cpus)
     result = {"workloads": modelled.pop("workloads"), "validation": validation, "calibration": cal}
     result |= {"overhead_validation": network, "overhead_validation_probe": probe}
     result |= {"dealer_variants": {}} | modelled  # the sources and the sweeps

@@ -51,9 +51,12 @@ class Node:
         self.in_flight = in_flight
         self.hungry: deque[int] = deque(i for _ in range(in_flight) for i in range(len(children)))
         self.calls, self._ranges, self.ranges_dealt = 0, itertools.count(), 0
+        self.tasks_dealt = 0
         self.ranges = [0] * len(children)  # calls in flight to each child
         self.parent: Node | None = None
         self.index, self.asking = 0, False
+        self.closed = False  # its batch is full (experiments/scaling_first.py): deals no more
+        self.on_got: Callable[[int], None] | None = None  # told of each range's tasks back
         if not leaf:
             for i, child in enumerate(children):
                 child.parent, child.index = self, i
@@ -65,6 +68,8 @@ class Node:
 
     def give(self, ids: list[int], done: Callable[[], None]) -> None:
         """A range arrives: `done` when every task of it is done."""
+        if self.closed:
+            return
         rid = next(self._ranges)
         self.left[rid], self.done[rid] = len(ids), done
         for t in ids:
@@ -75,7 +80,7 @@ class Node:
         self.pump()
 
     def pump(self) -> None:
-        while self.pool and self.hungry:
+        while self.pool and self.hungry and not self.closed:
             self.deal(self.hungry.popleft())
         parent, feed = self.parent, self.gen.feed
         if parent and feed and not self.asking and len(self.pool) < feed * self.actors_below:
@@ -94,6 +99,11 @@ class Node:
 
         return deal
 
+    def undealt(self) -> int:
+        """The tasks a range is sized from: those this node holds (first_to_finish's driver:
+        those its batch still needs)."""
+        return len(self.pool)
+
     def latency(self, i: int) -> float:
         """One message to child i or back: none between the driver and its own machine's
         dealer when the generation says so (`local_first`), a network's otherwise."""
@@ -102,10 +112,11 @@ class Node:
 
     def deal(self, i: int) -> None:
         c, sim = self.gen.costs, self.gen.sim
-        k = max(self.floor[i], len(self.pool) // (self.divisor * len(self.children)))
+        k = max(self.floor[i], self.undealt() // (self.divisor * len(self.children)))
         ids = [self.pool.popleft() for _ in range(1 if self.pipes else min(k, len(self.pool)))]
         self.calls += 1
         self.ranges_dealt += 1
+        self.tasks_dealt += len(ids)
         child = self.children[i]
         self.ranges[i] += 1
         back = lambda: sim.after(self.latency(i), lambda: self.back(i, ids))  # noqa: E731
@@ -134,6 +145,8 @@ class Node:
         )
 
     def got(self, i: int, ids: list[int]) -> None:
+        if self.closed:
+            return
         self.calls -= 1
         self.ranges[i] -= 1
         for t in ids:
@@ -145,6 +158,8 @@ class Node:
         if self.ranges[i] < self.in_flight:
             self.hungry.append(i)
         self.pump()
+        if self.on_got is not None:
+            self.on_got(len(ids))
 
     def tell(self, done: Callable[[], None]) -> None:
         """The tell below this node; `done` once every child has answered."""

@@ -35,10 +35,20 @@ class Machine:
         self.jobs: dict[int, list] = {}  # id -> [remaining, priority, callback, rate]
         self._ids, self._last, self._version = itertools.count(), 0.0, 0
 
-    def start(self, work: float, priority: bool, done: Callable[[], None]) -> None:
+    def start(self, work: float, priority: bool, done: Callable[[], None]) -> int:
         self._advance()
-        self.jobs[next(self._ids)] = [max(0.0, work), priority, done, 0.0]
+        job = next(self._ids)
+        self.jobs[job] = [max(0.0, work), priority, done, 0.0]
         self._reschedule()
+        return job
+
+    def cancel(self, job: int) -> float:
+        """The job ends now, unfinished: its callback never runs, its core goes to the rest.
+        Returns the work it had left."""
+        self._advance()
+        left = self.jobs.pop(job, [0.0])[0]
+        self._reschedule()
+        return max(0.0, left)
 
     def _advance(self) -> None:
         dt = self.sim.now - self._last
@@ -81,6 +91,8 @@ class Serial:
         self.machine, self.priority = machine, priority
         self.queue: deque = deque()
         self.busy, self.cpu_s = False, 0.0
+        self.job: int | None = None  # the machine's id of the job it runs
+        self.job_s = 0.0  # that job's work
 
     def submit(self, work: float | Callable[[], float], done: Callable[[], None]) -> None:
         self.queue.append((work, done))
@@ -93,7 +105,20 @@ class Serial:
             work, done = self.queue.popleft()
             seconds = work() if callable(work) else work
             self.cpu_s += seconds
-            self.machine.start(seconds, self.priority, lambda: (done(), self._next()))
+            self.job_s = seconds
+            self.job = self.machine.start(seconds, self.priority, lambda: (done(), self._next()))
+
+    def abort(self) -> float:
+        """Its queue dropped and its job cancelled (a replica told its batch is full); returns
+        the work that job had done, now lost."""
+        self.queue.clear()
+        lost = 0.0
+        if self.busy and self.job is not None:
+            left = self.machine.cancel(self.job)
+            lost = self.job_s - left
+            self.cpu_s -= left
+        self.busy, self.job = False, None
+        return lost
 
 
 def lpt_makespan(episodes: Sequence[float], cpus: int) -> float:

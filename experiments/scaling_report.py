@@ -56,6 +56,18 @@ def report(
     return out
 
 
+def speedup_only(cal: dict[str, Any], samples: int) -> dict[str, Any]:
+    """The `speedup` rows alone, from the same workloads and measured costs as `report`'s."""
+    works = workloads(samples)
+    costs_of: dict[str, tuple[Costs, Update]] = {}
+    for name in works:
+        base = name.split("/")[0]
+        msg = cal["ray"]["broadcast"][base]
+        costs = model_costs(cal, base, msg["bytes"], LATENCY_S)
+        costs_of.setdefault(base, (costs, model_update(cal["update"][base])))
+    return {"speedup": speedup_rows(works, costs_of, rounds_of(cal))}
+
+
 def rounds_of(cal: dict[str, Any]) -> dict[str, Rounds]:
     """Each workload's rounds after the map, as the loop plays them: the split's, the tell's
     and its budget's checkpoints at the replica's measured save (measured now where the

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import dataclass
 
 
 class Parts:
@@ -52,3 +53,26 @@ class Blocker:
 
     def ready(self) -> bool:
         return True
+
+
+@dataclass(frozen=True)
+class Play:
+    """A stand-in episode: a task of `generation` that takes `seconds`."""
+
+    generation: int
+    seconds: float
+    mark: str = ""  # a file the task's pid is appended to as it starts
+
+
+class Episodes:
+    """A worker whose tasks last their `seconds` in Python (a first_to_finish map cuts them
+    short: es_atari/core/backends/pool_process.py Cutter)."""
+
+    def run(self, task: Play) -> tuple[int, float, int]:
+        if task.mark:
+            with open(task.mark, "a") as f:
+                f.write(f"{os.getpid()}\n")
+        end = time.monotonic() + task.seconds
+        while time.monotonic() < end:
+            time.sleep(0.005)
+        return task.generation, task.seconds, os.getpid()

@@ -295,16 +295,19 @@ def test_speedup_rows_count_from_one_machine_and_carry_both_bounds():
 
     episodes = [np.random.default_rng(1).gamma(4.0, 0.1, size=400)]
     plain = {"w": Rounds()}
-    rows = speedup_rows({"w": {"episodes": episodes}}, {"w": (Costs(), Update())}, plain, (72,))
+    work = {"w": {"episodes": episodes, "population": 400}}
+    rows = speedup_rows(work, {"w": (Costs(), Update())}, plain, (72,))
+    designs = ("equal_shares", "on_demand", "first_to_finish")
     assert {(r["design"], r["slow_node"]) for r in rows} == {
-        (d, s) for d in ("equal_shares", "on_demand") for s in (False, True)
+        (d, s) for d in designs for s in (False, True)
     }
     for r in rows:
         assert 1 < r["speedup"] <= 72 * 1.001 and 1 < r["bound_greedy"] <= r["bound_lpt"] * 1.05
+        assert 1 < r["free_first"] <= 72 * 1.001  # the rule with free messages
     # equal episodes: every machine's equal share ends together, so the slow one's ends last;
     # fed on demand, the slow machine takes fewer ranges
-    equal = [np.full(400, 0.1)]
-    rows = speedup_rows({"w": {"episodes": equal}}, {"w": (Costs(), Update())}, plain, (72,))
+    equal = {"w": {"episodes": [np.full(400, 0.1)], "population": 400}}
+    rows = speedup_rows(equal, {"w": (Costs(), Update())}, plain, (72,))
     seconds = {(r["design"], r["slow_node"]): r["seconds_per_generation"] for r in rows}
     assert seconds["equal_shares", True] > seconds["equal_shares", False]
     assert seconds["on_demand", True] >= seconds["on_demand", False]
@@ -362,3 +365,20 @@ def test_the_drivers_own_machine_is_dealt_through_no_network():
 
     assert seconds(True) == pytest.approx(16 * 0.05 / 2, abs=1e-9)  # the episodes alone
     assert seconds(False) > seconds(True) + 0.02  # a round trip at least
+
+
+def test_first_to_finish_cuts_the_tail_that_on_demand_waits_for():
+    """A generation whose few long episodes set on_demand's end: the first-to-finish batch
+    ends before them, cutting what plays, and its bound (free messages) is no faster."""
+    from experiments.scaling_dealers import DealerGeneration
+    from experiments.scaling_first import FirstToFinishGeneration, first_bound
+
+    rng = np.random.default_rng(3)
+    episodes = np.where(rng.random(720) < 0.03, 3.0, 0.1)  # 3% thirty times longer
+    layout, dealing = Layout(72, 4, 18.0), {"chunks": 2, "floor": 1.0, "pipes": True, "feed": 0.0}
+    demand = DealerGeneration(layout, Costs(), Update(), episodes, **dealing).run()
+    first = FirstToFinishGeneration(layout, Costs(), Update(), episodes, batch=720, **dealing)
+    cut = first.run()
+    assert cut["seconds_per_generation"] < 0.8 * demand["seconds_per_generation"]
+    assert cut["aborted_cpu_s"] > 0  # episodes playing when the batch filled, their steps lost
+    assert cut["seconds_per_generation"] >= first_bound(episodes, 72, 720) * 0.999

@@ -17,6 +17,7 @@ import numpy as np
 from es_atari.atari.config import SCHEMAS
 from es_atari.atari.files import REFERENCE_BATCH_FILE, save_reference_batch
 from es_atari.atari.games import Game, UnknownGameError, resolve_game
+from es_atari.core import batches
 from es_atari.core.backends import Backend
 from es_atari.core.checkpoint import ReplicaStart
 from es_atari.core.config import Config, ConfigError, PlayConfig
@@ -40,17 +41,17 @@ def generation_tasks(
     from es_atari.atari.env import noop_counts
     from es_atari.atari.replica import AtariTask
 
-    es = config.es
+    es, members = config.es, 2 * len(indices)  # es.population, or more (first_to_finish)
     rng = generator(config.seed, Stream.EPISODE_STARTS, generation)
-    noops = noop_counts(rng, es.population + es.eval_episodes, config.env.noop_max)
-    member_noops = noops[: es.population]
+    noops = noop_counts(rng, members + es.eval_episodes, config.env.noop_max)
+    member_noops = noops[:members]
     if es.pair_starts == "shared":  # both members of pair i start from member 2i's draw
         member_noops = np.repeat(member_noops[::2], 2)
     tasks = [
         AtariTask(generation, m, int(indices[m // 2]), int(n), step_cap)
         for m, n in enumerate(member_noops)
     ]
-    evaluation = noops[es.population :]
+    evaluation = noops[members:]
     tasks += [AtariTask(generation, EVAL_MEMBER, -1, int(n), step_cap) for n in evaluation]
     return tasks
 
@@ -69,6 +70,8 @@ class AtariKind:
         "es.pair_starts": "independent",
         "es.update": "openai",
         "es.top_directions": None,
+        "es.batch_rule": "members",
+        "es.draw": 2.0,
     }
 
     @staticmethod
@@ -86,6 +89,13 @@ class AtariKind:
         """The population's episodes and theta's evaluation episodes, in one map (Atari keeps
         no state of its own between generations)."""
         tasks = generation_tasks(config, ask.generation, ask.indices, ask.cap)
+        if config.es.batch_rule == "first_to_finish":  # the population's pairs, whichever
+            members = 2 * len(ask.indices)
+            whole = config.es.population // 2
+            played = batches.play(
+                backend, tasks[:members], tasks[members:], lambda p, _: p >= whole, ask.replay
+            )
+            return batches.generation_of(ask.generation, played)
         return Generation.of(ask.generation, backend.map(tasks), config.es.population)
 
     @staticmethod

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from es_atari.blocks.normalised import NormalisedObservations
 from es_atari.classic.config import CLASSIC, SCHEMAS
 from es_atari.classic.tasks import TASKS, ClassicTask, task
+from es_atari.core import batches
 from es_atari.core.backends import Backend
 from es_atari.core.config import Config
 from es_atari.core.generation import Ask, Generation
@@ -43,11 +44,14 @@ def play(config: Config, backend: Backend, ask: Ask) -> Generation:
     evals = [
         RolloutTask(generation, EVAL_MEMBER, -1, cap, e) for e in range(config.es.eval_episodes)
     ]
-    results = backend.map(tasks + evals)  # task order, whichever worker played each
-    stat = merge(
-        CLASSIC_KIND.statistics(config, ask.kind_state), (r.obstat for r in results[:members])
-    )
-    done = Generation.of(generation, results, members)
+    if config.es.batch_rule == "first_to_finish":  # the population's pairs, whichever
+        whole = config.es.population // 2
+        played = batches.play(backend, tasks, evals, lambda p, _: p >= whole, ask.replay)
+        done, population = batches.generation_of(generation, played), played.population
+    else:
+        results = backend.map(tasks + evals)  # task order, whichever worker played each
+        done, population = Generation.of(generation, results, members), results[:members]
+    stat = merge(CLASSIC_KIND.statistics(config, ask.kind_state), (r.obstat for r in population))
     return replace(done, kind_state=stat.to_state())
 
 
@@ -58,7 +62,7 @@ class ClassicKind(NormalisedObservations):
     schemas = SCHEMAS
     budgets = ("classic_smoke", "classic")  # es_atari/conf/budget/ presets for this kind
     packages = ("gymnasium",)
-    keys_added_later: ClassVar[dict[str, Any]] = {}
+    keys_added_later: ClassVar[dict[str, Any]] = {"es.batch_rule": "members", "es.draw": 2.0}
     play = staticmethod(play)
 
     tasks = TASKS

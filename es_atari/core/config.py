@@ -62,6 +62,10 @@ class ESCoreConfig:
     rank_ties: str = MISSING
     update: str = "openai"  # "openai" (the paper's) or "ars" (es_atari/core/strategy.py)
     top_directions: int | None = None  # ars: the b best pairs kept; None keeps all
+    # "members" (a batch that is a function of the config and the returns) or
+    # "first_to_finish" (the reference's: the first whole pairs back; es_atari/core/batches.py)
+    batch_rule: str = "members"
+    draw: float = 2.0  # first_to_finish: the members dealt, as a multiple of es.population
     eval_episodes: int = MISSING
     episode_cap: EpisodeCapConfig = field(default_factory=EpisodeCapConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -244,6 +248,7 @@ def es_params(config: Config | PlayConfig) -> ESParams:
         seed=config.seed,
         update=es.update,
         top_directions=es.top_directions,
+        draw=es.draw if es.batch_rule == "first_to_finish" else 1.0,
     )
 
 

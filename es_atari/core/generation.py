@@ -40,6 +40,7 @@ class Ask:
     indices: np.ndarray
     cap: int
     kind_state: dict[str, Any] | None = None
+    replay: np.ndarray | None = None  # first_to_finish: a resumed run's logged pairs to play
 
 
 class NonFiniteError(RuntimeError):
@@ -64,6 +65,10 @@ class Generation:
     kind_state: dict[str, Any] | None = None
     maps: int = 1  # the backend's maps (driver-wide barriers) this generation took
     unused_episodes: int = 0  # played for this theta but beyond the batch: not in the update
+    # first_to_finish (es_atari/core/batches.py): the batch's pairs, sorted (None: the first
+    # `pairs` of the ask's), and its members dealt but cut short or never played
+    pair_ids: np.ndarray | None = None
+    cut_episodes: int = 0
 
     @classmethod
     def of(cls, generation: int, results: list[Result], population: int) -> Generation:
@@ -94,3 +99,7 @@ class Generation:
     @property
     def pairs(self) -> int:
         return len(self.population) // 2
+
+    def used(self, indices: np.ndarray) -> np.ndarray:
+        """The noise indices of the batch's pairs, in the order of returns_by_pair."""
+        return indices[: self.pairs] if self.pair_ids is None else indices[self.pair_ids]

@@ -52,6 +52,7 @@ from es_atari.core.backends import (
     make_backend,
 )
 from es_atari.core.backends.recovery import Deadline
+from es_atari.core.batches import BATCHES_FILE, BatchLog
 from es_atari.core.checkpoint import DriverState
 from es_atari.core.config import Config, default_workers, es_params, to_config
 from es_atari.core.generation import Ask, Generation, NonFiniteError
@@ -179,13 +180,20 @@ def run_generations(
         _checkpoint(backend, run, driver, config)
     budget = Budget.of(config)
     last_eval = _last_eval(progress.rows)  # budget.target_return reads the newest evaluation
+    batches = BatchLog(run.path / BATCHES_FILE)  # first_to_finish's pairs: a resume replays them
+    batches.load(resumed_at=driver.generation)
     said = shared_gradient.Fallbacks()
     while not budget.met(driver.generation, driver.frames, last_eval):
         generation, cap, started = driver.generation, driver.episode_cap, time.perf_counter()
         indices = strategy.ask(params, generation, noise_size, n_params)  # ask
-        done = kind.play(config, backend, Ask(generation, indices, cap, driver.kind_state))
+        replay = batches.replay(generation)
+        done = kind.play(config, backend, Ask(generation, indices, cap, driver.kind_state, replay))
         played = time.perf_counter()
-        used = indices[: done.pairs]  # every pair, unless a MuJoCo batch filled before its last
+        # the batch's pairs: every pair, or a prefix (a MuJoCo batch filled before its last),
+        # or those that finished first (first_to_finish; logged before the update)
+        used = done.used(indices)
+        if done.pair_ids is not None:
+            batches.append(generation, done.pair_ids)
         # tell: each machine's workers compute the gradient once between them, then every
         # replica takes the step itself (es_atari/core/shared_gradient.py)
         split = backend.split("share_gradient", generation, used, done.returns_by_pair)
@@ -210,6 +218,7 @@ def run_generations(
         driver.episode_cap = strategy.next_episode_cap(cap, done.lengths, cap_rule)
         row = progress_row(driver, done, info, cap, backend, time.perf_counter() - started)
         row["shared_fallbacks"] = fallbacks
+        row["cut_episodes"] = done.cut_episodes
         row |= phases
         board.write(row)  # before the log: a kill between the two leaves no logged row unseen
         progress.append(row)

@@ -14,6 +14,8 @@ only the temporary file, `.<name>.<random>.tmp`, which the next start removes):
     theta_final.npy       the final parameters (float32), written when training ends
     eval.json             the final evaluation (es_atari/core/evaluation.py); earlier ones are kept
                           in evaluations/, and eval_episode0.gif is its first episode
+    batches.jsonl         es.batch_rule=first_to_finish only: each generation's pairs, replayed
+                          by a resume (es_atari/core/batches.py)
     .lock                 the flock of the one training process that holds the directory (its pid)
     <name>.damaged        a file as it was before a start rebuilt it (es_atari/core/rundir.py)
 
@@ -116,6 +118,9 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "tell_s": "the driver's wall seconds in the tell (one round to every worker, each taking "
     "the step). A checkpoint is written after the row: its time is in the step of wall_s to "
     "the next row, not in generation_s",
+    "cut_episodes": "es.batch_rule=first_to_finish: training episodes dealt but cut short or "
+    "never played once the batch was full (es_atari/core/batches.py); their CPU time is lost. "
+    "0 under the members rule and in rows logged while the column was absent",
 }
 # the phases of a generation that the driver times (loop.py), in order
 PHASE_COLUMNS = ("play_s", "split_s", "tell_s")
@@ -137,7 +142,8 @@ DROPPED_COLUMNS: tuple[str, ...] = ()
 # no fallback was counted before; maps and unused_episodes came on 2026-12-25: MuJoCo dealt in
 # waves then, whose count was not logged, and every episode played went into the batch; the
 # pop_length quantiles came on 2026-12-25 too: only the mean was logged before; the phases'
-# times, play_s, split_s and tell_s, came on 2026-12-25 too: they were not timed before).
+# times, play_s, split_s and tell_s, came on 2026-12-25 too: they were not timed before;
+# cut_episodes came on 2026-12-25 too, with first_to_finish: no episode was cut before).
 ADDED_COLUMNS: dict[str, str] = {
     "worker_failures": "0",
     "cpu_s": "",
@@ -146,6 +152,7 @@ ADDED_COLUMNS: dict[str, str] = {
     "unused_episodes": "0",
     **dict.fromkeys(LENGTH_QUANTILES, ""),
     **dict.fromkeys(PHASE_COLUMNS, ""),
+    "cut_episodes": "0",
 }
 
 

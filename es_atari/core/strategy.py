@@ -70,10 +70,17 @@ class ESParams:
     update: str = "openai"  # "openai" (ranks and Adam) or "ars" (top-b pairs, scaled step)
     top_directions: int | None = None  # ars: pairs kept (b); None keeps every pair
     gradient_block: int = 1 << 16  # dim values per block of the weighted sum (cache-sized)
+    draw: float = 1.0  # the pairs asked, as a multiple of the population's (first_to_finish)
 
     @property
     def pairs(self) -> int:
         return self.population // 2
+
+    @property
+    def drawn_pairs(self) -> int:
+        """The pairs `ask` draws: the population's, or more for a first_to_finish batch (the
+        first `pairs` of them are the same either way: one stream, drawn in order)."""
+        return max(self.pairs, int(self.pairs * self.draw))
 
 
 @dataclass(frozen=True)
@@ -107,7 +114,7 @@ def init_state(theta: np.ndarray) -> ESState:
 def ask(params: ESParams, generation: int, noise_size: int, dim: int) -> np.ndarray:
     """This generation's n noise-table slice starts: a function of (seed, generation) only."""
     rng = generator(params.seed, Stream.NOISE_INDICES, generation)
-    return rng.integers(0, noise_size - dim + 1, size=params.pairs, dtype=np.int64)
+    return rng.integers(0, noise_size - dim + 1, size=params.drawn_pairs, dtype=np.int64)
 
 
 def perturb(

@@ -9,6 +9,7 @@ from typing import Any
 
 from es_atari.core import kinds
 from es_atari.core.backends import BACKENDS
+from es_atari.core.batches import BATCH_RULES
 from es_atari.core.config import RAY_ADDRESS, Config, ConfigError, EvaluateConfig
 from es_atari.core.kinds import Kind, Target
 from es_atari.core.strategy import EPISODE_CAP_MODES, RANK_TIES, UPDATES
@@ -51,6 +52,9 @@ class Checks:
         self.number("es.l2", es.l2, ">= 0", es.l2 >= 0)
         self.need(es.rank_ties in RANK_TIES, "es.rank_ties", es.rank_ties, ", ".join(RANK_TIES))
         self.need(es.update in UPDATES, "es.update", es.update, ", ".join(UPDATES))
+        rules = BATCH_RULES
+        self.need(es.batch_rule in rules, "es.batch_rule", es.batch_rule, ", ".join(rules))
+        self.number("es.draw", es.draw, ">= 1", es.draw >= 1)
         pairs = es.population // 2
         self.need(
             es.top_directions is None

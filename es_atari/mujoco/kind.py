@@ -37,6 +37,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from es_atari.blocks.normalised import NormalisedObservations
+from es_atari.core import batches
 from es_atari.core.backends import Backend
 from es_atari.core.config import Config
 from es_atari.core.generation import Ask, Generation
@@ -82,6 +83,8 @@ def play(config: Config, backend: Backend, ask: Ask) -> Generation:
 
     es = config.es
     evals = [MujocoTask(generation, EVAL_MEMBER, -1, cap, e) for e in range(es.eval_episodes)]
+    if es.batch_rule == "first_to_finish":  # the reference's rule as it is: no waves
+        return _first_to_finish(config, backend, ask, evals)
     played: list[MujocoResult] = []
     evaluation: list[MujocoResult] = []
     members, maps = 2 * len(indices), 0
@@ -110,6 +113,30 @@ def play(config: Config, backend: Backend, ask: Ask) -> Generation:
     )
 
 
+def _first_to_finish(config: Config, backend: Backend, ask: Ask, evals: list) -> Generation:
+    """The first whole pairs back that meet both minimums (es_atari/core/batches.py), with
+    the observation statistics of the batch's members, in member order."""
+    from es_atari.blocks.obstat import merge
+    from es_atari.mujoco.replica import MujocoTask
+
+    es, g, cap = config.es, ask.generation, ask.cap
+    tasks = [MujocoTask(g, m, int(ask.indices[m // 2]), cap) for m in range(2 * len(ask.indices))]
+
+    def enough(pairs: int, steps: int) -> bool:
+        return 2 * pairs >= es.episodes_per_batch and steps >= es.timesteps_per_batch
+
+    played = batches.play(backend, tasks, evals, enough, ask.replay)
+    stat = merge(MUJOCO.statistics(config, ask.kind_state), (r.obstat for r in played.population))
+    done = batches.generation_of(g, played)
+    eval_steps = sum(r.episode.steps for r in played.evaluation)
+    return replace(
+        done,
+        frames=done.frames + done.eval_frames,  # timesteps: every rollout (TimestepsSoFar)
+        steps=done.steps + eval_steps,
+        kind_state=stat.to_state(),
+    )
+
+
 class MujocoKind(NormalisedObservations):
     """The MuJoCo side of es_atari/core/kinds.py's `Kind`: the paper's MLP on gymnasium's -v5
     tasks, the reference's batch rule in few maps, the observation statistics."""
@@ -128,6 +155,8 @@ class MujocoKind(NormalisedObservations):
         "es.update": "openai",
         "es.top_directions": None,
         "es.reward_shift": 0.0,
+        "es.batch_rule": "members",
+        "es.draw": 2.0,
     }
     play = staticmethod(play)
 

@@ -15,6 +15,12 @@ l2: 0.005                 # humanoid.json l2coeff
 rank_ties: ordinal
 update: openai
 top_directions: null
+batch_rule: members          # "members": the batch is a function of the config and the returns
+                             # (the same on any number of workers); "first_to_finish": the
+                             # reference's rule (es_distributed/es.py run_master), the first whole
+                             # pairs back, timing's choice, logged and replayed on a resume
+                             # (es_atari/core/batches.py; docs/scaling.md has when it pays)
+draw: 2.0                    # first_to_finish: the members dealt, as a multiple of es.population
 eval_episodes: 2          # unperturbed-theta episodes per generation (eval_return_mean)
 calc_obstat_prob: 0.1     # share of training rollouts that update the statistics
 episode_cap:

@@ -45,6 +45,12 @@ update: openai               # the paper's update (centered ranks, Adam); "ars" 
                              # Search's V2-t (Mania et al. 2018, Algorithm 1; es_atari/core/
                              # strategy.py), a departure from the paper (budget=humanoid_walk)
 top_directions: null         # ars only: the b pairs with the best max(F+, F-) (null: every pair)
+batch_rule: members          # "members": the batch is a function of the config and the returns
+                             # (the same on any number of workers); "first_to_finish": the
+                             # reference's rule (es_distributed/es.py run_master), the first whole
+                             # pairs back, timing's choice, logged and replayed on a resume
+                             # (es_atari/core/batches.py; docs/scaling.md has when it pays)
+draw: 2.0                    # first_to_finish: the members dealt, as a multiple of es.population
 reward_shift: 0.0            # subtracted from each step's reward in training rollouts only (ARS's
                              # shift: Humanoid's survival bonus 5, Mania et al. 2018 §4.2);
                              # evaluation and eval_return_mean score the task's own reward

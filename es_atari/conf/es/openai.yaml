@@ -18,6 +18,12 @@ rank_ties: average           # tied returns share their mean rank. The reference
 update: openai               # the paper's update (centered ranks, Adam); "ars" is Augmented Random
                              # Search's (es_atari/core/strategy.py), a departure from the paper
 top_directions: null         # ars only: the b best pairs kept (null: every pair)
+batch_rule: members          # "members": the batch is a function of the config and the returns
+                             # (the same on any number of workers); "first_to_finish": the
+                             # reference's rule (es_distributed/es.py run_master), the first whole
+                             # pairs back, timing's choice, logged and replayed on a resume
+                             # (es_atari/core/batches.py; docs/scaling.md has when it pays)
+draw: 2.0                    # first_to_finish: the members dealt, as a multiple of es.population
 pair_starts: independent     # no-op count at reset: drawn per member ("independent", as in the
                              # reference code) or once per antithetic pair ("shared": common random
                              # numbers); docs/experiments.md, "what a pair's return difference is

@@ -5,7 +5,7 @@ loop may all import it."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 
@@ -41,10 +41,16 @@ class StoppedAtStart(Exception):
         self.signum, self.what = signum, what
 
 
+# first_to_finish (es_atari/core/batches.py): told each result as it comes (task index, result;
+# None for a task cut short), it says whether the batch is full; once it is, a backend deals no
+# more of the map's tasks and cuts those still playing, and their results are None.
+Full = Callable[[int, Any], bool]
+
+
 class Backend(Protocol):
     @property
     def workers(self) -> int: ...  # read only: ray's is a property (its live actors)
-    def map(self, tasks: Sequence[Any]) -> list[Any]: ...
+    def map(self, tasks: Sequence[Any], full: Full | None = None) -> list[Any]: ...
     def broadcast(self, method: str, *args: Any) -> list[Any]: ...
     def split(self, method: str, *args: Any) -> list[Any]: ...
     def call(self, method: str, *args: Any) -> Any: ...

@@ -36,6 +36,7 @@ from multiprocessing.connection import wait
 from typing import Any
 
 from es_atari.core.backends import WorkerDied
+from es_atari.core.backends.base import Full
 from es_atari.core.backends.pool_process import Worker
 from es_atari.core.backends.recovery import READY, Deadline, Recovery, Replacing, Restart
 from es_atari.core.threads import single_threaded_children
@@ -81,7 +82,9 @@ class PoolBackend(Replacing):
         self._ctx = get_context("forkserver")
         self._ctx.set_forkserver_preload(preload(factory))  # once per process: a server stays
         self._recovery = Recovery(factory, max_failures, restart)
-        self._workers = [Worker(i, self._ctx, factory) for i in range(workers)]
+        # the newest generation whose batch is full (first_to_finish): its tasks are cut
+        self.closed = self._ctx.RawValue("q", -1)
+        self._workers = [Worker(i, self._ctx, factory, self.closed) for i in range(workers)]
         self.workers = workers
         try:
             for i in range(workers):
@@ -98,7 +101,8 @@ class PoolBackend(Replacing):
         self._recovery.lost(error)  # raises past the budget
         old = self._workers[slot]
         old.reap()
-        new = Worker(slot, self._ctx, self._recovery.factory(), self._recovery.calls)
+        factory = self._recovery.factory()
+        new = Worker(slot, self._ctx, factory, self.closed, self._recovery.calls)
         new.bytes = old.bytes  # the slot's traffic, whoever carried it
         self._workers[slot] = new
         self._recovery.announce(error, lost_tasks, new.name)
@@ -144,10 +148,24 @@ class PoolBackend(Replacing):
 
     # -- the interface ----------------------------------------------------------------------
 
-    def map(self, tasks: Sequence[Any]) -> list[Any]:
+    def map(self, tasks: Sequence[Any], full: Full | None = None) -> list[Any]:
         results: list[Any] = [None] * len(tasks)
-        self._play(deque(enumerate(tasks)), results.__setitem__, None)
+
+        def on_result(i: int, result: Any) -> None:
+            results[i] = result
+            if full is not None and full(i, result) and self.closed.value < tasks[i].generation:
+                self.close_generation(tasks[i].generation)
+
+        self._play(deque(enumerate(tasks)), on_result, None)
         return results
+
+    def close_generation(self, generation: int) -> None:
+        """`generation`'s batch is full (first_to_finish): its tasks not dealt yet are answered
+        None as they come up, and its replicas' episodes cut where they are (pool_process
+        Cutter). Safe from another thread than the one that plays (a node pool's actor)."""
+        self.closed.value = max(self.closed.value, generation)
+        for worker in self._workers:
+            worker.cut()
 
     def stream(self, feed: Feed, on_result: Callable[[Any, Any], None]) -> None:
         """Play (key, task) pairs as `feed` hands them over, each by the first free worker, and
@@ -169,6 +187,9 @@ class PoolBackend(Replacing):
             """A task for `slot`, if any is left and its worker has joined."""
             while pending and not self._workers[slot].joining:
                 key, task = pending.popleft()
+                if getattr(task, "generation", self.closed.value + 1) <= self.closed.value:
+                    on_result(key, None)  # its generation's batch is full: not played
+                    continue
                 try:
                     self._workers[slot].send(("run", task))
                     busy[slot] = (key, task)
@@ -203,8 +224,10 @@ class PoolBackend(Replacing):
                     if worker.joining:
                         self._advance(worker)
                     else:
-                        on_result(busy[slot][0], worker.recv())
-                        if worker.tasks_answered:  # a first task's warm-up is not its length
+                        result = worker.recv()
+                        on_result(busy[slot][0], result)
+                        # a first task's warm-up is not its length, nor a cut task's (None)
+                        if worker.tasks_answered and result is not None:
                             self._deadline.timed(time.monotonic() - worker.since)
                         worker.tasks_answered += 1
                         del busy[slot]

@@ -5,6 +5,7 @@ The wire protocol is pool.py's."""
 from __future__ import annotations
 
 import contextlib
+import os
 import pickle
 import signal
 import time
@@ -19,6 +20,42 @@ from es_atari.core.backends.recovery import READY, Replayed
 from es_atari.core.threads import pin_threads
 
 MESSAGE_KINDS = ("run", "call", "stop")
+CUT_SIGNAL = signal.SIGUSR1  # first_to_finish: "your generation's batch is full"
+
+
+class Cut(Exception):
+    """Raised in a worker's task by CUT_SIGNAL once the task's generation is closed."""
+
+
+class Cutter:
+    """Plays a worker's tasks, and cuts one short when its generation's batch is full
+    (es_atari/core/batches.py): the driver sets `closed` to that generation and sends
+    CUT_SIGNAL. A task of a closed generation is not started; one playing stops at its next
+    Python bytecode (an emulator or simulator step ends first) and answers None, its env to
+    be reset by the next episode. The signal finds nothing to cut between tasks."""
+
+    def __init__(self, closed: Any) -> None:
+        self.closed, self.playing = closed, None
+        signal.signal(CUT_SIGNAL, self._signalled)
+
+    def _signalled(self, signum: int, frame: Any) -> None:
+        if self.playing is not None and self.closed.value >= self.playing:
+            self.playing = None
+            raise Cut
+
+    def run(self, worker: Any, task: Any) -> Any:
+        generation = getattr(task, "generation", None)
+        if generation is not None and self.closed.value >= generation:
+            return None
+        try:
+            self.playing = generation
+            result = worker.run(task)
+            self.playing = None
+            return result
+        except Cut:
+            return None
+        finally:
+            self.playing = None
 
 
 def send_message(conn: Connection, msg: object) -> int:
@@ -27,7 +64,7 @@ def send_message(conn: Connection, msg: object) -> int:
     return len(data)
 
 
-def worker_main(conn: Connection, factory: Callable[[], Any]) -> None:
+def worker_main(conn: Connection, factory: Callable[[], Any], closed: Any) -> None:
     # Ctrl-C and SIGTERM reach the whole process group; only the driver acts on them (it stops
     # at a clean point). A worker whose driver is gone sees its pipe close and exits.
     # SIGUSR2 too: Slurm's warning before a time limit or a preemption (submitit asks for it)
@@ -36,6 +73,7 @@ def worker_main(conn: Connection, factory: Callable[[], Any]) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     signal.signal(signal.SIGUSR2, signal.SIG_IGN)
     worker = None
+    cutter = Cutter(closed)
     try:
         pin_threads()
         worker = factory()
@@ -43,7 +81,7 @@ def worker_main(conn: Connection, factory: Callable[[], Any]) -> None:
         while True:
             kind, *args = pickle.loads(conn.recv_bytes())
             if kind == "run":
-                reply = worker.run(*args)
+                reply = cutter.run(worker, args[0])
             elif kind == "call":
                 reply = remote_method(worker, args[0])(*args[1:])
             elif kind == "stop":
@@ -78,12 +116,20 @@ class Worker:
     `replay`, it is joining: each reply it sends answers `awaiting`."""
 
     def __init__(
-        self, index: int, ctx: Any, factory: Callable[[], Any], replay: Sequence[Replayed] = ()
+        self,
+        index: int,
+        ctx: Any,
+        factory: Callable[[], Any],
+        closed: Any,
+        replay: Sequence[Replayed] = (),
     ) -> None:
         self.index = index
         self.conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(
-            target=worker_main, args=(child, factory), name=f"es-worker-{index}", daemon=True
+            target=worker_main,
+            args=(child, factory, closed),
+            name=f"es-worker-{index}",
+            daemon=True,
         )
         self.process.start()
         child.close()
@@ -146,6 +192,12 @@ class Worker:
                 "backend.deadline_s): killed as hung"
             )
         return WorkerDied(f"{self.name} died with {_exit_status(self.process.exitcode)}")
+
+    def cut(self) -> None:
+        """Its task cut short, if it plays one of a closed generation (Cutter)."""
+        if self.process.pid is not None and self.process.is_alive():
+            with contextlib.suppress(OSError):
+                os.kill(self.process.pid, CUT_SIGNAL)
 
     def stop(self) -> None:
         if self.process.is_alive():

@@ -16,7 +16,7 @@ that their bytes are counted as the pool's (Ray's own framing is not counted).
   a blocking get per actor. A split numbers the actors of each node (its machine) 0..k-1.
 * A deadline per call from the run's answers in its phase (task, start, split, tell,
   checkpoint: recovery.Deadline; n tasks' for a range of n): an actor silent past it is killed
-  and counts dead; a replacement not started within it is dropped (`_unplaced`).
+  and counts dead; a replacement not started within it is dropped (ray_slots.unplaced).
 
 An actor that dies (its process killed or out of memory) is replaced as a pool worker is
 (es_atari/core/backends/recovery.py): Ray restarts nothing by itself (max_restarts=0), as a
@@ -48,13 +48,16 @@ from ray.exceptions import ActorUnavailableError, RayActorError, RayTaskError
 
 from es_atari.core.backends import WorkerDied, WorkerError, ray_connect
 from es_atari.core.backends import ray_cluster as cluster
+from es_atari.core.backends.base import Full
 from es_atari.core.backends.ray_actor import Shell, dumps, pooled
+from es_atari.core.backends.ray_first import map_first
 from es_atari.core.backends.ray_slots import Call as _Call
 from es_atari.core.backends.ray_slots import Slot as _Slot
 from es_atari.core.backends.ray_slots import Unavailable as _Unavailable
 from es_atari.core.backends.ray_slots import allowed as _allowed
 from es_atari.core.backends.ray_slots import kill as _kill
 from es_atari.core.backends.ray_slots import next_call as _next_call
+from es_atari.core.backends.ray_slots import unplaced as _unplaced
 from es_atari.core.backends.recovery import Deadline, Recovery, Replacing, Restart
 from es_atari.core.threads import THREAD_ENV
 
@@ -119,7 +122,8 @@ class RayBackend(Replacing):
         factory, replay = (first, []) if first else (self._recovery.factory(), self._recovery.calls)
         env = {"env_vars": dict.fromkeys(THREAD_ENV, "1")}  # 1 BLAS thread, before numpy loads
         once = {"max_restarts": 0, "max_task_retries": 0, "scheduling_strategy": "SPREAD"}
-        shell = ray.remote(Shell).options(num_cpus=self._cpus, runtime_env=env, **once)
+        remote = ray.remote(concurrency_groups={"control": 1})(Shell)  # type: ignore[call-overload]
+        shell = remote.options(num_cpus=self._cpus, runtime_env=env, **once)
         # Any: Ray's handle type has no .remote without @ray.method (as _Slot.handle)
         actor: Any = shell.remote(factory)
         slot = _Slot(index, actor, actor.where.remote(), name=f"actor {index}")
@@ -215,7 +219,7 @@ class RayBackend(Replacing):
             self._drop(slot, dead, error)  # placed on the lost node: counted already
             return None
         if not slot.started and slot.after is not None and slot.silent_for is not None:
-            self._unplaced(slot)  # a replacement not up in its deadline: counted already
+            self._slots = _unplaced(self._slots, slot)  # not up in its deadline: counted already
             return None
         self._recovery.lost(error)  # raises past the budget
         _kill(slot)
@@ -243,23 +247,6 @@ class RayBackend(Replacing):
             f"return (failure {self._recovery.failures} of at most {budget} this generation)"
         )
 
-    def _unplaced(self, slot: _Slot) -> None:
-        """A replacement that did not start within its deadline (no free CPU on a live node, or
-        its build stuck): dropped, as a lost node's actors are; its work goes to the others."""
-        _kill(slot)
-        self._slots = [s for s in self._slots if s is not slot]
-        if not self._slots:
-            raise WorkerError(
-                f"{slot.name} did not start in {slot.silent_for:.0f} s, no actor left"
-            )
-        log.warning(
-            "%s did not start in %.0f s (no free CPU on a live node?): dropped, its work dealt to "
-            "the %d actor(s) left; placed again when CPUs return",
-            slot.name,
-            slot.silent_for or 0.0,
-            len(self._slots),
-        )
-
     def _grow(self) -> None:
         """New actors, replaying, for those lost with their nodes, as far as free CPUs allow."""
         short = self._asked - len(self._slots)
@@ -269,8 +256,10 @@ class RayBackend(Replacing):
             self._slots.append(slot)
             log.warning("%s joined, replaying: %d actor(s) now", slot.name, len(self._slots))
 
-    def map(self, tasks: Sequence[Any]) -> list[Any]:
+    def map(self, tasks: Sequence[Any], full: Full | None = None) -> list[Any]:
         self._grow()
+        if full is not None:  # first_to_finish: results counted as they end (ray_first.py)
+            return map_first(self, tasks, full)
         results: list[Any] = [None] * len(tasks)
         todo = deque([(0, len(tasks))] if tasks else [])  # ranges to deal; a lost one first
         while True:

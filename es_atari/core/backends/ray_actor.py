@@ -44,6 +44,7 @@ class Shell:
         # package missing) is said by `where` in one line: Ray would report the actor dead,
         # its cause only in the node's own logs.
         self.failed = ""
+        self.closed = -1  # the newest generation whose batch is full (first_to_finish)
         try:
             self.worker = factory()
         except Exception as e:
@@ -54,6 +55,16 @@ class Shell:
         context = ray.get_runtime_context()
         return context.get_node_id(), ray.util.get_node_ip_address(), os.getpid(), self.failed
 
+    def run_first(self, tasks: bytes) -> bytes:
+        """first_to_finish: a node pool's `feed_first` ((index, result) pairs as they end);
+        a single replica plays its one (index, task) pair, unless its generation is closed."""
+        batch = pickle.loads(tasks)
+        if isinstance(self.worker, NodePool):
+            return dumps(self.worker.feed_first(batch))
+        closed = self.closed
+        played = [(i, None if t.generation <= closed else self.worker.run(t)) for i, t in batch]
+        return dumps((played, 0, []))
+
     def run_chunk(self, tasks: bytes) -> bytes:
         """(the results in task order, the worker's own failures since the last chunk, and
         what it said of them: the driver's terminal shows it). A node pool's answer is for the
@@ -61,7 +72,21 @@ class Shell:
         batch = pickle.loads(tasks)
         if isinstance(self.worker, NodePool):
             return dumps(self.worker.feed(batch))
-        return dumps(([self.worker.run(task) for task in batch], 0, []))
+        closed = self.closed
+        played = [
+            None if getattr(t, "generation", closed + 1) <= closed else self.worker.run(t)
+            for t in batch
+        ]
+        return dumps((played, 0, []))
+
+    @ray.method(concurrency_group="control")
+    def close_generation(self, generation: int) -> None:
+        """first_to_finish: `generation`'s batch is full. In a thread of its own, beside the
+        call that plays: a node pool cuts its replicas' episodes (pool.close_generation); a
+        single replica plays none of the generation's tasks it has not started."""
+        self.closed = max(self.closed, generation)
+        if isinstance(self.worker, NodePool):
+            self.worker.pool.close_generation(generation)
 
     def call(self, message: bytes, *extra: Any) -> bytes:
         method, *args = pickle.loads(message)
@@ -113,6 +138,22 @@ class NodePool:
         lines, self.said.lines = self.said.lines, []
         return results, self.pool.failures(), lines
 
+    def feed_first(self, tasks: Sequence[tuple[int, Any]]) -> tuple[list, int, list[str]]:
+        """first_to_finish (es_atari/core/backends/ray_first.py): queue these (index, task)
+        pairs, and answer, as soon as one is played, every (index, result) played since the
+        last answer ([] once the pool holds none): the driver counts results as they end, not
+        a range at a time. With the pool's failures and lines, as `feed`'s."""
+        if tasks:
+            if self._stream is None:
+                self._stream = _Stream(self.pool)
+            self._stream.put_first(tasks)
+        played = self._stream.wait_first() if self._stream is not None else []
+        if self._stream is not None and self._stream.idle():
+            self._stream.close()  # nothing held: the pool is free for the tell
+            self._stream = None
+        lines, self.said.lines = self.said.lines, []
+        return played, self.pool.failures(), lines
+
     def share_gradient(self, *args: Any) -> list[str]:
         """The driver's split names this actor's place on its node; the pool's replicas divide
         the gradient between them whatever it says. Their reasons for not sharing in memory."""
@@ -162,6 +203,8 @@ class _Stream:
 
         self._feed, self._done = Feed(), threading.Condition()
         self._open: set[_Range] = set()
+        self._first_held = 0  # first_to_finish's tasks held (put_first), and those played
+        self._first_played: list[tuple[int, Any]] = []
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._play, args=(pool,), daemon=True)
         self._thread.start()
@@ -174,13 +217,34 @@ class _Stream:
                 self._error = e
                 self._done.notify_all()
 
-    def _record(self, key: tuple[_Range, int], result: Any) -> None:
+    def _record(self, key: tuple[_Range | None, int], result: Any) -> None:
         with self._done:
             part, i = key
+            if part is None:  # a first_to_finish task: answered as it ends
+                self._first_held -= 1
+                self._first_played.append((i, result))
+                self._done.notify_all()
+                return
             part.results[i] = result
             part.left -= 1
             if not part.left:
                 self._done.notify_all()
+
+    def put_first(self, tasks: Sequence[tuple[int, Any]]) -> None:
+        with self._done:
+            self._first_held += len(tasks)
+        self._feed.put(((None, i), task) for i, task in tasks)
+
+    def wait_first(self) -> list[tuple[int, Any]]:
+        """Every (index, result) played since the last call, once there is one (or none is
+        held); the pool's deadlines bound the wait, as `wait`'s."""
+        with self._done:
+            while not self._first_played and self._first_held and self._error is None:
+                self._done.wait(timeout=_WAKE_S)
+            if self._error is not None:
+                raise self._error
+            played, self._first_played = self._first_played, []
+            return played
 
     def put(self, part: _Range, tasks: Sequence[Any]) -> None:
         with self._done:
@@ -200,7 +264,7 @@ class _Stream:
 
     def idle(self) -> bool:
         with self._done:
-            return not self._open
+            return not self._open and not self._first_held and not self._first_played
 
     def close(self) -> None:
         self._feed.end()

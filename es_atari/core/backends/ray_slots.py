@@ -4,6 +4,7 @@ node, calls in flight and replay) and of each call it sent (what, to time it by,
 from __future__ import annotations
 
 import contextlib
+import logging
 import time
 from collections import deque
 from collections.abc import Callable
@@ -12,7 +13,10 @@ from typing import Any
 
 import ray
 
+from es_atari.core.backends.base import WorkerError
 from es_atari.core.backends.recovery import Deadline, Replayed
+
+log = logging.getLogger("es_atari")
 
 
 @dataclass(eq=False)
@@ -79,3 +83,31 @@ def next_call(slots: list[Slot], allowed: Callable[[Call], float], first: float)
         if (silent := time.monotonic() - clock) > allowed(c):
             kill(c.slot, silent)
     return calls[ready[0]] if ready else None
+
+
+def close_generation(slots: list[Slot], generation: int) -> None:
+    """first_to_finish: every started actor told that `generation`'s batch is full (its own
+    concurrency group, beside the range it plays: ray_actor.Shell.close_generation). Not
+    waited for: an actor that misses it plays its ranges out, its answers still due."""
+    for slot in slots:
+        if slot.started:
+            with contextlib.suppress(Exception):
+                slot.handle.close_generation.remote(generation)
+
+
+def unplaced(slots: list[Slot], slot: Slot) -> list[Slot]:
+    """The slots left when `slot`, a replacement that did not start within its deadline (no
+    free CPU on a live node, or its build stuck), is dropped, as a lost node's actors are; its
+    work goes to the others."""
+    kill(slot)
+    left = [s for s in slots if s is not slot]
+    if not left:
+        raise WorkerError(f"{slot.name} did not start in {slot.silent_for:.0f} s, no actor left")
+    log.warning(
+        "%s did not start in %.0f s (no free CPU on a live node?): dropped, its work dealt to "
+        "the %d actor(s) left; placed again when CPUs return",
+        slot.name,
+        slot.silent_for or 0.0,
+        len(left),
+    )
+    return left

@@ -6,6 +6,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from es_atari.core.backends import close_worker, remote_method
+from es_atari.core.backends.base import Full
 from es_atari.core.threads import pin_threads
 
 MACHINE = "serial"  # the name a split gives this process's machine
@@ -18,8 +19,13 @@ class SerialBackend:
         pin_threads()  # the same thread counts as a pool worker: the same arithmetic
         self.worker = factory()
 
-    def map(self, tasks: Sequence[Any]) -> list[Any]:
-        return [self.worker.run(task) for task in tasks]
+    def map(self, tasks: Sequence[Any], full: Full | None = None) -> list[Any]:
+        results: list[Any] = [None] * len(tasks)
+        for i, task in enumerate(tasks):
+            results[i] = self.worker.run(task)
+            if full is not None and full(i, results[i]):
+                break  # first_to_finish: the rest never played (None)
+        return results
 
     def broadcast(self, method: str, *args: Any) -> list[Any]:
         return [self.call(method, *args)]
