@@ -127,8 +127,6 @@ class FirstToFinishGeneration(DealerGeneration):
         def mapped() -> None:
             self.marks["map"] = sim.now
             self.marks["driver_map_cpu"] = self.driver.cpu_s
-            for node in root.children:
-                node.closed = False  # the tell's calls are taken as usual
             self.after_map(one_round, told)
 
         self.mapped = mapped

@@ -101,7 +101,9 @@ class Layout:
     Ray's SPREAD); the driver on a machine of its own unless `driver_shares` (all on one).
     `one_box`: the machines are namespaces of one box whose `cores` they all share (the
     emulated network's, experiments/scaling_network.py); with `last_apart` > 0 the last of
-    them has that many cores of its own instead (a node throttled by a cgroup's quota)."""
+    them has that many cores of its own instead (a node throttled by a cgroup's quota), and
+    `background` of the box's cores are taken by what else runs on it (its idle cluster's
+    daemons, measured)."""
 
     actors: int
     machines: int
@@ -109,6 +111,7 @@ class Layout:
     driver_shares: bool = False
     one_box: bool = False
     last_apart: float = 0.0
+    background: float = 0.0  # one_box: cores the box's other processes take (measured idle)
 
     def machine_of(self, actor: int) -> int:
         return actor % self.machines
@@ -144,7 +147,8 @@ class Generation:
         ]
         idle = costs.idle_actor_cores
         if layout.one_box:
-            self.machines = [Machine(self.sim, layout.cores, idle * layout.actors)] * len(counts)
+            busy = idle * layout.actors + layout.background
+            self.machines = [Machine(self.sim, layout.cores, busy)] * len(counts)
             if layout.last_apart:
                 self.machines[-1] = Machine(self.sim, layout.last_apart)
         else:

@@ -65,6 +65,14 @@ class Machine:
             raise RuntimeError(f"machine {self.index}: {script.split()[0]} failed: {tail}")
         return out.stdout
 
+    def start(self, script: str, env: dict[str, str], log: Path) -> subprocess.Popen:
+        """`script` in this machine, in the background, its output to `log`."""
+        entered = ["nsenter", "-t", str(self.pid), "-n", "-p", "-m", "--", "sh", "-ec", script]
+        with open(log, "w") as out:
+            return subprocess.Popen(
+                entered, env=env, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT
+            )
+
     def pids(self) -> list[int]:
         """Every process of this machine's PID namespace (as this namespace numbers them)."""
         mine = os.readlink(f"/proc/{self.pid}/ns/pid")
@@ -106,6 +114,20 @@ class Switch:
         self.proc.stdin.write(f"delay {ms * 1000.0}\n")
         self.proc.stdin.flush()
         self.proc.stdout.readline()
+
+    def cut(self, machine: int) -> None:
+        """Every frame to or from `machine` dropped, with no reply (a partition)."""
+        self._say(f"cut {machine}")
+
+    def heal(self, machine: int) -> None:
+        self._say(f"heal {machine}")
+
+    def _say(self, line: str) -> None:
+        assert self.proc.stdout and self.proc.stdin
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        if self.proc.stdout.readline().strip() != line:
+            raise RuntimeError(f"the delay switch did not take {line!r}")
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
@@ -211,3 +233,19 @@ def round_trip_s(a: Machine, b: Machine, env: dict[str, str]) -> float:
     finally:
         server.kill()
         server.wait()
+
+
+def busy_cores(seconds: float = 3.0) -> float:
+    """Cores the whole box is busy over `seconds` (/proc/stat: every CPU's non-idle time),
+    other work on it included: what an idle cluster's daemons take, when nothing else runs."""
+
+    def sample() -> tuple[int, int]:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
+        idle = fields[3] + fields[4]  # idle, iowait
+        return sum(fields[:8]) - idle, sum(fields[:8])
+
+    busy0, total0 = sample()
+    time.sleep(seconds)
+    busy1, total1 = sample()
+    cores = os.cpu_count() or 1
+    return cores * (busy1 - busy0) / max(1, total1 - total0)

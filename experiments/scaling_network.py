@@ -16,8 +16,9 @@ episodes cut at one step so that what a generation costs is the driver's, the ne
 nodes' cost per node. A row's measured overhead is the median of progress.csv's generation_s
 over the generations after the first, less the workers' CPU time (cpu_s) spread over the CPUs;
 the predicted overhead is the model's generation for the same layout, costs and tasks, less the
-same. One row throttles one node's processes to a fifth of a core (cgroup v1 `cpu.cfs_quota_us`,
-cgroup v2's `cpu.max`).
+same, with the cores the idle cluster takes of the box (measured before each run: its raylets,
+agents and GCS on the same 2 cores) taken from every node's. One row throttles one node's
+processes to a fifth of a core (cgroup v1 `cpu.cfs_quota_us`, cgroup v2's `cpu.max`).
 
 As root only (namespaces, TAP devices, cgroups); every namespace, the switch and every process
 of Ray end in `finally`. Only loopback and the namespaces' own 10.78.0.0/24 are used.
@@ -44,6 +45,7 @@ from experiments.scaling_model import Layout, Rounds, Update
 from experiments.scaling_netns import (
     NODE_CPUS,
     Machine,
+    busy_cores,
     cluster,
     environment,
     ip,
@@ -78,7 +80,10 @@ def predict(row: dict[str, Any], cal: dict[str, Any], probe: dict[str, float]) -
     latency = probe["base_one_way_s"] + row["delay_ms"] / 1e3 if nodes > 1 else 0.0
     costs = model_costs(cal, "validation", 0.0, latency)
     apart = row["throttle_quota"] if row["throttled"] else 0.0
-    layout = Layout(cpus, nodes, probe["cores"], True, one_box=True, last_apart=apart)
+    background = row.get("background_cores", 0.0)  # measured since 2026-12-25
+    layout = Layout(
+        cpus, nodes, probe["cores"], True, one_box=True, last_apart=apart, background=background
+    )
     episodes = [row["cpu_s"] / row["tasks"]] * row["tasks"]
     divisor = chunk_divisor()
     rounds = Rounds(split=True, checkpoint_every=1, save_s=probe["save_s"])
@@ -157,6 +162,7 @@ def measure(
                 row["round_trip_ms"] = round_trip_s(machines[0], machines[1], env) * 1e3
             if throttled:
                 row["throttle_quota"] = THROTTLE_QUOTA
+            row["background_cores"] = busy_cores()  # the idle cluster, before its run
             row |= measure_run(machines[0], env, work / name, nodes, generations)
             rows.append(row)
             print(

@@ -382,3 +382,11 @@ def test_first_to_finish_cuts_the_tail_that_on_demand_waits_for():
     assert cut["seconds_per_generation"] < 0.8 * demand["seconds_per_generation"]
     assert cut["aborted_cpu_s"] > 0  # episodes playing when the batch filled, their steps lost
     assert cut["seconds_per_generation"] >= first_bound(episodes, 72, 720) * 0.999
+    # with the loop's rounds after it (the cut replicas' answers still in their pipes)
+    rounds = Rounds(split=True, checkpoint_every=1, save_s=0.01)
+    costs = Costs(latency_s=1e-4, pipe_send_s=3e-5, pipe_recv_s=3e-5, get_s=3e-4, submit_s=2e-4)
+    both = FirstToFinishGeneration(
+        layout, costs, Update(), episodes, batch=720, rounds=rounds, **dealing
+    )
+    timed = both.run()
+    assert timed["tell_s"] > 0 and timed["checkpoint_s"] > 0

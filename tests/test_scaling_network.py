@@ -62,3 +62,65 @@ def test_each_row_is_predicted_with_the_real_paths_cost_per_node_from_the_one_no
     # the delay: more latency on every message between nodes, more time predicted
     assert far["predicted_model_only_s"] > near["predicted_model_only_s"] + 0.005
     assert near["predicted_split_s"] > 0 and near["predicted_checkpoint_s"] > 0
+
+
+PARTITIONED = (  # CartPole on 3 machines' node pools, long enough to cut one off mid-run
+    "kind=classic",
+    "game=CartPole",
+    "budget=classic_smoke",
+    "seed=0",
+    "budget.generations=10",
+    "es.population=48",
+    "evaluate.at_end=false",
+)
+
+
+@needs_namespaces
+@pytest.mark.slow
+@pytest.mark.skipif(not (shutil.which("cc") or shutil.which("gcc")), reason="no C compiler")
+def test_a_node_partitioned_mid_run_costs_its_work_not_the_run(tmp_path):
+    """3 Ray nodes on the switch; after 2 generations every frame to and from the third is
+    dropped (as iptables DROP: no RST, no reply). Its pool's call is found silent at its
+    deadline, its work dealt to the others and its replacement, with no CPU to start on,
+    dropped: the run ends, with serial's parameters."""
+    import time
+
+    import pandas as pd
+
+    from es_atari.core.loop import train
+
+    from .conftest import make_config, shas
+
+    serial = train(make_config(*PARTITIONED, "backend=serial"), tmp_path / "serial")
+    env = scaling_netns.environment(tmp_path)
+    run = tmp_path / "run"
+    overrides = [
+        *PARTITIONED,
+        "backend=ray",
+        f"backend.address={scaling_netns.ip(0)}:6379",
+        f"backend.replicas_per_actor={scaling_netns.NODE_CPUS}",
+        "backend.deadline_min_s=3",
+        f"hydra.run.dir={run}",
+    ]
+    with scaling_netns.cluster(3, tmp_path) as (machines, switch):
+        for m in machines:
+            scaling_netns.start_node(m, env)
+        proc = machines[0].start(
+            f"python -m es_atari {' '.join(overrides)}", env, tmp_path / "train.out"
+        )
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            progress = run / "progress.csv"
+            if progress.exists() and len(progress.read_text().splitlines()) > 2:
+                break
+            time.sleep(0.05)
+        switch.cut(2)
+        cut_at = time.monotonic()
+        proc.wait(timeout=300)
+        took = time.monotonic() - cut_at
+    out = (tmp_path / "train.out").read_text()
+    assert proc.returncode == 0, out[-3000:]
+    assert shas(run) == shas(serial)
+    log = pd.read_csv(run / "progress.csv")
+    assert log["worker_failures"].sum() >= 1, out[-3000:]
+    assert took < 120, took  # a few deadlines, not Ray's own timeouts

@@ -8,7 +8,9 @@
  * Makes a TAP "es0" in each namespace (IFF_TAP | IFF_NO_PI), prints "ready" on stdout, then
  * forwards: a frame from port i is sent to the port its destination MAC was learnt on, or to
  * every other port (broadcast, unknown), once DELAY_US microseconds have passed since it was
- * read. A line "delay US" on stdin changes the delay; EOF on stdin ends the switch. Frames are
+ * read. A line "delay US" on stdin changes the delay; "cut P" drops, silently, every frame to or
+ * from port P (the P-th namespace, from 0: a partition, as iptables DROP, no RST) until "heal P";
+ * EOF on stdin ends the switch. Frames are
  * held in arrival order (one delay for all: FIFO), at most QUEUE of them (netem's limit is
  * 1,000), the rest dropped and counted on stderr at exit. */
 #define _GNU_SOURCE
@@ -88,7 +90,8 @@ int main(int argc, char **argv) {
     for (int i = 0; i < QUEUE; i++) queue[i].data = malloc(FRAME);
     printf("ready\n");
     fflush(stdout);
-    long long forwarded = 0, dropped = 0;
+    long long forwarded = 0, dropped = 0, partitioned = 0;
+    int cut[MAX_PORTS] = {0};
     static unsigned char scratch[FRAME];
     char line[128];
     size_t line_len = 0;
@@ -98,7 +101,7 @@ int main(int argc, char **argv) {
             Held *h = &queue[head];
             int out = port_of(h->data);
             for (int p = 0; p < ports; p++)
-                if (p != h->port && (out < 0 || p == out))
+                if (p != h->port && (out < 0 || p == out) && !cut[p])
                     if (write(fds[p].fd, h->data, h->len) < 0 && errno != EAGAIN) dropped++;
             forwarded++;
             head = (head + 1) % QUEUE;
@@ -120,6 +123,7 @@ int main(int argc, char **argv) {
                 ssize_t n = read(fds[p].fd, buf, FRAME);
                 if (n <= 0) break;
                 if (n < 14) continue;
+                if (cut[p]) { partitioned++; continue; }
                 learn(buf + 6, p);
                 if (count == QUEUE) { dropped++; continue; }
                 Held *h = &queue[(head + count) % QUEUE];
@@ -138,9 +142,18 @@ int main(int argc, char **argv) {
             while ((nl = strchr(line, '\n'))) {
                 *nl = 0;
                 double us;
+                int port;
                 if (sscanf(line, "delay %lf", &us) == 1) {
                     delay_ns = (int64_t)(us * 1000.0);
                     printf("delay %.1f\n", us);
+                    fflush(stdout);
+                } else if (sscanf(line, "cut %d", &port) == 1 && port >= 0 && port < ports) {
+                    cut[port] = 1;
+                    printf("cut %d\n", port);
+                    fflush(stdout);
+                } else if (sscanf(line, "heal %d", &port) == 1 && port >= 0 && port < ports) {
+                    cut[port] = 0;
+                    printf("heal %d\n", port);
                     fflush(stdout);
                 }
                 memmove(line, nl + 1, strlen(nl + 1) + 1);
@@ -148,6 +161,7 @@ int main(int argc, char **argv) {
             }
         }
     }
-    fprintf(stderr, "forwarded %lld frames, dropped %lld\n", forwarded, dropped);
+    fprintf(stderr, "forwarded %lld frames, dropped %lld, partitioned %lld\n", forwarded, dropped,
+            partitioned);
     return 0;
 }
