@@ -9,6 +9,7 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -20,7 +21,7 @@ from es_atari.core.loop import train
 
 from .conftest import make_config, python_m, shas
 from .test_ray import in_namespace, loopback_cluster, needs_cluster
-from .test_ray_workers import Episodes, Play
+from .test_ray_workers import Converting, Episodes, Play
 
 CARTPOLE = ("kind=classic", "budget=classic_smoke", "game=CartPole", "seed=0")
 FIRST = (*CARTPOLE, "backend=pool", "backend.workers=2", "es.batch_rule=first_to_finish")
@@ -46,6 +47,17 @@ def test_a_torn_last_line_is_dropped_and_the_lines_past_the_checkpoint_are_the_p
     assert pd.read_json(path, lines=True)["generation"].tolist() == [0, 1, 2]
 
 
+def full_after(n: int) -> Callable[[int, object], bool]:
+    """A map's `full`: the batch is full once n of its tasks have come back played."""
+    played: list[int] = []
+
+    def full(i: int, result: object) -> bool:
+        played.extend([i] if result is not None else [])
+        return len(played) >= n
+
+    return full
+
+
 def test_a_full_batch_cuts_the_episodes_still_playing_on_a_pool(tmp_path):
     pool = PoolBackend(Episodes, 2)
     started_long = tmp_path / "long"
@@ -53,12 +65,7 @@ def test_a_full_batch_cuts_the_episodes_still_playing_on_a_pool(tmp_path):
         pids = {r[2] for r in pool.map([Play(0, 0.0)] * 4)}
         long = Play(1, 60.0, str(started_long))
         tasks = [Play(1, 0.05)] * 3 + [Play(1, 0.3)] + [long] * 2 + [Play(1, 0.05)] * 4
-        seen: list[int] = []
-
-        def full(i: int, result: object) -> bool:
-            seen.extend([i] if result is not None else [])
-            return len(seen) >= 4
-
+        full = full_after(4)
         started = time.monotonic()
         results = pool.map(tasks, full)
         took = time.monotonic() - started
@@ -69,6 +76,21 @@ def test_a_full_batch_cuts_the_episodes_still_playing_on_a_pool(tmp_path):
         again = pool.map([Play(2, 0.05)] * 4)
         assert {r[2] for r in again} == pids and pool.failures() == 0
         assert pool.map([Play(1, 0.0)]) == [None]  # a closed generation's task: not played
+    finally:
+        pool.close()
+
+
+@pytest.mark.parametrize("mode", ["raise", "swallow"])
+def test_a_cut_is_a_cut_whatever_the_code_it_lands_in_makes_of_it(mode):
+    import functools
+
+    pool = PoolBackend(functools.partial(Converting, mode), 2)
+    try:
+        tasks = [Play(1, 0.05)] * 2 + [Play(1, 60.0)] * 2
+        started = time.monotonic()
+        results = pool.map(tasks, full_after(2))
+        assert time.monotonic() - started < 10
+        assert results[2:] == [None, None] and pool.failures() == 0
     finally:
         pool.close()
 
@@ -189,12 +211,7 @@ def main(run_dir: str) -> None:
             marks = Path(run_dir).parent / "long"
             short, long = Play(1, 0.05), Play(1, 60.0, str(marks))
             tasks = [short] * 6 + [Play(1, 1.0)] * 2 + [long] * 4 + [short] * 20
-            seen: list[int] = []
-
-            def full(i: int, result: object) -> bool:
-                seen.extend([i] if result is not None else [])
-                return len(seen) >= 8
-
+            full = full_after(8)
             started = time.monotonic()
             results = backend.map(tasks, full)
             report["took_s"] = round(time.monotonic() - started, 2)
@@ -206,8 +223,7 @@ def main(run_dir: str) -> None:
             # an actor killed mid-map: what it held is dealt again, the batch still fills
             victim = backend._slots[-1]
             threading.Timer(0.5, os.kill, (ray.get(victim.where)[2], signal.SIGKILL)).start()
-            seen.clear()
-            results = backend.map([Play(3, 0.2)] * 60, lambda i, r: full(i, r) and len(seen) >= 30)
+            results = backend.map([Play(3, 0.2)] * 60, full_after(30))
             report["after_kill_played"] = sum(r is not None for r in results)
             report["after_kill_failures"] = backend.failures()
         finally:

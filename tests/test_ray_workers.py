@@ -76,3 +76,19 @@ class Episodes:
         while time.monotonic() < end:
             time.sleep(0.005)
         return task.generation, task.seconds, os.getpid()
+
+
+class Converting(Episodes):
+    """An episode whose code turns any exception into another (`raise`), or swallows it
+    (`swallow`): what a cut may land in (a generator makes StopIteration a RuntimeError)."""
+
+    def __init__(self, mode: str) -> None:
+        self.mode = mode
+
+    def run(self, task: Play) -> tuple[int, float, int]:
+        try:
+            return super().run(task)
+        except BaseException as e:
+            if self.mode == "swallow":
+                return task.generation, -1.0, os.getpid()
+            raise RuntimeError("generator raised StopIteration") from e

@@ -66,6 +66,7 @@ COLUMN_TAGS: dict[str, str] = {
     "play_s": "throughput/play_s",
     "split_s": "throughput/split_s",
     "tell_s": "throughput/tell_s",
+    "cut_episodes": "throughput/cut_episodes",
     "generation": "counters/generation",
     "steps": "counters/steps",
     "episodes": "counters/episodes",

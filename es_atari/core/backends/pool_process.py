@@ -35,25 +35,30 @@ class Cutter:
     be reset by the next episode. The signal finds nothing to cut between tasks."""
 
     def __init__(self, closed: Any) -> None:
-        self.closed, self.playing = closed, None
+        self.closed, self.playing, self.was_cut = closed, None, False
         signal.signal(CUT_SIGNAL, self._signalled)
 
     def _signalled(self, signum: int, frame: Any) -> None:
         if self.playing is not None and self.closed.value >= self.playing:
-            self.playing = None
+            self.playing, self.was_cut = None, True
             raise Cut
 
     def run(self, worker: Any, task: Any) -> Any:
         generation = getattr(task, "generation", None)
         if generation is not None and self.closed.value >= generation:
             return None
+        self.was_cut = False
         try:
             self.playing = generation
             result = worker.run(task)
             self.playing = None
-            return result
-        except Cut:
-            return None
+            return None if self.was_cut else result  # a cut some code swallowed: cut still
+        except BaseException:
+            # Cut, or what the code it landed in made of it (raised inside a generator, it
+            # comes out as RuntimeError): the episode was cut, not failed
+            if self.was_cut:
+                return None
+            raise
         finally:
             self.playing = None
 
