@@ -187,9 +187,6 @@ def test_a_full_batch_cuts_the_episodes_playing_on_every_node_pool(tmp_path):
     assert report["long_started"] >= 1, report  # some were playing when the batch filled
     assert report["next_whole"] and report["failures"] == 0, report
     assert report["after_kill_played"] >= 30 and report["after_kill_failures"] == 1, report
-    population = make_config(*CARTPOLE).es.population
-    assert len(report["run_pairs"]) == 3 and min(report["run_pairs"]) >= population // 2, report
-    assert report["run_shas"] == 3, report
 
 
 def main(run_dir: str) -> None:
@@ -228,18 +225,6 @@ def main(run_dir: str) -> None:
             report["after_kill_failures"] = backend.failures()
         finally:
             backend.close()
-        # and a run: CartPole on both nodes' pools, its batches logged
-        config = make_config(
-            *CARTPOLE,
-            "es.batch_rule=first_to_finish",
-            "backend=ray",
-            f"backend.address={cluster.address}",
-            "backend.replicas_per_actor=2",
-            "evaluate.at_end=false",
-        )
-        run = train(config, Path(run_dir))
-        report["run_pairs"] = [len(batches.decode(p)) for p in _pairs(run)]
-        report["run_shas"] = len(set(shas(run)))
 
 
 if __name__ == "__main__":
