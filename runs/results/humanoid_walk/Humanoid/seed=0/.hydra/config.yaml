@@ -20,6 +20,8 @@ es:
   rank_ties: ordinal
   update: ars
   top_directions: 230
+  batch_rule: members
+  draw: 2.0
   eval_episodes: 2
   episode_cap:
     mode: fixed
@@ -50,8 +52,10 @@ backend:
   actors: null
   cpus_per_actor: 1.0
   replicas_per_actor: 1
+  connect_timeout_s: 30.0
+  placement: fit
   deadline_s: null
-  deadline_factor: 10.0
+  deadline_factor: 5.0
   deadline_min_s: 60.0
   deadline_first_s: 600.0
 checkpoint:

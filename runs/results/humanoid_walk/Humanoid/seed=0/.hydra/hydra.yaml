@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: runs/results/humanoid_walk/Humanoid/seed=0
+    dir: /work/rerun/quiet/humanoid_walk/Humanoid/seed=0
   sweep:
     dir: runs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${slug:${game}}/seed=${seed}
@@ -111,7 +111,7 @@ hydra:
   output_subdir: null
   overrides:
     hydra:
-    - hydra.run.dir="runs/results/humanoid_walk/Humanoid/seed=0"
+    - hydra.run.dir="/work/rerun/quiet/humanoid_walk/Humanoid/seed=0"
     - hydra.mode=RUN
     task:
     - env=mujoco
@@ -137,19 +137,20 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/longruns
+    cwd: /work/rerun
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/longruns/conf
+    - path: /work/rerun/es_atari/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/longruns/runs/results/humanoid_walk/Humanoid/seed=0
+    output_dir: /work/rerun/quiet/humanoid_walk/Humanoid/seed=0
     choices:
+      kind: atari
       budget: humanoid_walk
       backend: pool
       es: mujoco
