@@ -64,8 +64,12 @@ torch-source:
 	elif $(TORCH_LOCAL); then echo local; \
 	else echo "$(or $(TORCH_INDEX),configured)"; fi
 
-# On every core (pytest-xdist); the Ray tests share one process (tests/test_ray.py), so two
-# clusters never run at once.
+# pytest-xdist, two workers per core (`-n auto`: tests/conftest.py, fewer where memory is short;
+# PYTEST_XDIST_AUTO_NUM_WORKERS=n sets it). Each Ray test's cluster runs in namespaces of its own
+# (network, PID, and a tmpfs on /tmp/ray: tests/test_ray.py's in_namespace), and loadgroup runs
+# each xdist_group on one worker: the tests that start a cluster are dealt into one group per
+# core, so one cluster per core runs at once, started first, while the other workers take the
+# rest.
 test: install
 	$(PY) -m pytest -q -n auto --dist loadgroup
 

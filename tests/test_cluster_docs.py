@@ -25,8 +25,6 @@ from .conftest import ROOT
 from .test_hashes import SMOKE_SHA256
 from .test_ray import in_namespace, needs_cluster, shas
 
-pytestmark = pytest.mark.xdist_group("ray")  # one Ray cluster at once, as in test_ray.py
-
 DOC = ROOT / "docs" / "cluster.md"
 FENCE = re.compile(r"^```bash ((?:head|worker|every)\b[^\n]*)\n(.*?)^```", re.S | re.M)
 IPS = {"head": "10.45.0.1", "worker": "10.45.0.2"}

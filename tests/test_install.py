@@ -4,6 +4,7 @@ editable) and trains from any directory."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -131,12 +132,14 @@ def test_a_wheel_installed_in_a_fresh_venv_trains_from_outside_the_checkout(tmp_
     python = fresh_venv_with_the_wheel(tmp_path)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # not a checkout's either
     where = subprocess.run(
         [python, "-c", "import es_atari.core.confdir as c; print(c.__file__); print(c.CONF_DIR)"],
         capture_output=True,
         text=True,
         cwd=elsewhere,
         timeout=120,
+        env=env,
     )
     assert where.returncode == 0, where.stderr[-2000:]
     module, conf = (Path(line) for line in where.stdout.split())
@@ -151,6 +154,7 @@ def test_a_wheel_installed_in_a_fresh_venv_trains_from_outside_the_checkout(tmp_
         text=True,
         cwd=elsewhere,
         timeout=300,
+        env=env,
     )
     assert trained.returncode == 0, trained.stderr[-3000:]
     # config.yaml's hydra.run.dir: runs/<date>/<time>_<game>_<budget>_seed<n>, under the cwd

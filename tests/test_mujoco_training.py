@@ -21,7 +21,7 @@ from es_atari.mujoco import files as mujoco_files
 from es_atari.mujoco.kind import MUJOCO as MUJOCO_KIND
 from es_atari.mujoco.replica import EVAL_MEMBER, Episode, MujocoResult
 
-from .conftest import make_config, python_m
+from .conftest import made_once, make_config, python_m
 
 MUJOCO = ("env=mujoco", "policy=mlp", "es=mujoco")
 # A smoke run whose rollouts record observations half the time (the reference's 1% would leave
@@ -39,25 +39,27 @@ def _shas(run_dir: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[str, Path]:
-    tmp = tmp_path_factory.mktemp("mujoco-runs")
-    out = {
-        "serial": _train(tmp / "serial", "backend=serial"),
-        "pool2": _train(tmp / "pool2", "backend=pool", "backend.workers=2"),
-    }
-    # stopped after one generation (its checkpoint), then continued to the budget's three
-    _train(tmp / "resumed", "backend=serial", "budget.generations=1")
-    out["resumed"] = _train(tmp / "resumed", "backend=serial")
-    # killed after logging its last generation, before that generation's checkpoint: resumed
-    # from the checkpoint before, the generation is played again (on the pool this time)
-    crashed = _train(tmp / "crashed", "backend=serial")
-    for path in crashed.glob(f"{runlog.CHECKPOINT_DIR}/ckpt-000003.*"):
-        path.unlink()
-    for name in (runlog.FINAL_THETA_FILE, mujoco_files.OBSTAT_FILE, runlog.EVAL_FILE):
-        (crashed / name).unlink()
-    status = runlog.read_json(crashed / runlog.STATUS_FILE)
-    runlog.write_json(crashed / runlog.STATUS_FILE, {**status, "state": "interrupted"})
-    out["crashed"] = _train(crashed, "backend=pool", "backend.workers=2")
-    return out
+    """Four runs of the same config, once for all of the session's workers."""
+
+    def four(tmp: Path) -> None:
+        _train(tmp / "serial", "backend=serial")
+        _train(tmp / "pool2", "backend=pool", "backend.workers=2")
+        # stopped after one generation (its checkpoint), then continued to the budget's three
+        _train(tmp / "resumed", "backend=serial", "budget.generations=1")
+        _train(tmp / "resumed", "backend=serial")
+        # killed after logging its last generation, before that generation's checkpoint:
+        # resumed from the checkpoint before, the generation is played again (on the pool)
+        crashed = _train(tmp / "crashed", "backend=serial")
+        for path in crashed.glob(f"{runlog.CHECKPOINT_DIR}/ckpt-000003.*"):
+            path.unlink()
+        for name in (runlog.FINAL_THETA_FILE, mujoco_files.OBSTAT_FILE, runlog.EVAL_FILE):
+            (crashed / name).unlink()
+        status = runlog.read_json(crashed / runlog.STATUS_FILE)
+        runlog.write_json(crashed / runlog.STATUS_FILE, {**status, "state": "interrupted"})
+        _train(crashed, "backend=pool", "backend.workers=2")
+
+    tmp = made_once(tmp_path_factory, "mujoco-runs", four)
+    return {name: tmp / name for name in ("serial", "pool2", "resumed", "crashed")}
 
 
 # --- the config --------------------------------------------------------------------------------

@@ -2,20 +2,23 @@
 node of 1 CPU each), on loopback only.
 
 Each test's Ray part runs in a subprocess of its own, `python -m tests.test_ray <scenario>`,
-inside new network and PID namespaces (`unshare --net --pid --fork --kill-child`) where only
-`lo` is up: Ray binds 127.0.0.1 and nothing else, and when the subprocess ends, or is killed at
-its timeout, the kernel ends every process of its cluster with it. The cluster is also shut down
-in a `finally` of the scenario. The driver there writes its run directory where the test reads
-it; the reference it must match is a serial run made here.
+inside new network, PID and mount namespaces (`unshare --net --pid --fork --kill-child
+--mount-proc`) where only `lo` is up and /tmp/ray is a tmpfs of its own: Ray binds 127.0.0.1 and
+nothing else, its session directory and /tmp/ray/ray_current_cluster are the namespace's, and
+when the subprocess ends, or is killed at its timeout, the kernel ends every process of its
+cluster with it and frees the tmpfs. The cluster is also shut down in a `finally` of the
+scenario. The driver there writes its run directory where the test reads it; the reference it
+must match is a serial run made here. Nothing of a cluster is shared with another (ports,
+/tmp/ray, processes; the shared-gradient files in /dev/shm are named by the run directory), so
+under `make test` (pytest-xdist) clusters run side by side: tests/conftest.py deals the tests
+marked `cluster` (needs_cluster) into one xdist_group per core.
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -29,17 +32,11 @@ import pandas as pd
 import pytest
 
 from . import test_mujoco_training
-from .conftest import ROOT, make_config
+from .conftest import ROOT, cluster_slot, made_once, make_config
 
-# Under `make test` (pytest-xdist) every test here runs in the same process, one at a time: one
-# Ray cluster at once.
-pytestmark = pytest.mark.xdist_group("ray")
-
-ISOLATED = os.geteuid() == 0 and shutil.which("unshare") and shutil.which("ip")
-needs_cluster = pytest.mark.skipif(
-    not (ISOLATED and importlib.util.find_spec("ray")),
-    reason="needs ray, and root, unshare and ip: test clusters run in a namespace of their own",
-)
+# A test that starts a Ray cluster (through in_namespace): skipped where none can start, and
+# under pytest-xdist in one of a group per core, started first (tests/conftest.py)
+needs_cluster = pytest.mark.cluster
 
 SMOKE = ("budget=smoke", "game=Pong", "seed=0", "evaluate.at_end=false", "checkpoint.every=2")
 GENERATIONS = 5
@@ -51,14 +48,26 @@ MUJOCO_SMOKE = (*test_mujoco_training.SMOKE, "evaluate.at_end=false")
 def in_namespace(
     module: str, scenario: str, *args: str, timeout: float = 240
 ) -> subprocess.CompletedProcess:
-    """`python -m module scenario *args` in new network and PID namespaces, only `lo` up: the
-    kernel ends every process of its cluster with it. It must succeed."""
+    """`python -m module scenario *args` in new network, PID and mount namespaces, only `lo` up
+    and a tmpfs of its own on /tmp/ray (Ray's sessions and ray_current_cluster): the kernel ends
+    every process of its cluster with it, and no other cluster, a test's or the machine's, is
+    seen there. It must succeed."""
+    # --mount-proc is a new mount namespace, its mounts private (unshare's default propagation):
+    # the tmpfs is seen by nothing outside it, and goes with its last process
+    own = "mkdir -p /tmp/ray && mount -t tmpfs -o mode=1777 none /tmp/ray && ip link set lo up"
     command = [
         *("unshare", "--net", "--pid", "--fork", "--kill-child", "--mount-proc"),
-        *("sh", "-c", 'ip link set lo up && exec "$@"', "sh"),
+        *("sh", "-c", f'{own} && exec "$@"', "sh"),
         *(sys.executable, "-m", module, scenario, *args),
     ]
-    out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    # Ray's actors at the tests' niceness, not Ray's 15: under pytest-xdist beside other tests
+    # (nice 0, in the same autogroup) they would get a few per cent of a contended core and
+    # miss the deadlines the scenarios time
+    env = {**os.environ, "RAY_worker_niceness": "0"}
+    with cluster_slot():  # one cluster per core at once, across pytest-xdist's workers
+        out = subprocess.run(
+            command, cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=env
+        )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return out
 
@@ -75,10 +84,13 @@ def shas(run_dir: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory) -> Path:
+    """Serial's run of the smoke config, once for all of the session's workers."""
     from es_atari.core.loop import train
 
-    d = tmp_path_factory.mktemp("serial") / "run"
-    return train(make_config(*SMOKE, "backend=serial", f"budget.generations={GENERATIONS}"), d)
+    def run(d: Path) -> None:
+        train(make_config(*SMOKE, "backend=serial", f"budget.generations={GENERATIONS}"), d / "run")
+
+    return made_once(tmp_path_factory, "ray-serial", run) / "run"
 
 
 @pytest.mark.parametrize(

@@ -25,8 +25,6 @@ import pytest
 from .conftest import ROOT
 from .test_ray import in_namespace, loopback_cluster, needs_cluster
 
-pytestmark = pytest.mark.xdist_group("ray")  # one Ray cluster at once, as in test_ray.py
-
 CLI = (
     *("budget=smoke", "game=Pong", "seed=0", "evaluate.at_end=false", "backend=ray"),
     "budget.generations=2",
@@ -156,10 +154,8 @@ def _refused(run_dir: Path, report: dict) -> None:
         report["dead ray://"] = _cli(run_dir / "b", "backend.address=ray://127.0.0.1:10001", *quick)
         report["not ray"] = _cli(run_dir / "c", "backend.address=127.0.0.1:6400", *quick)
         # auto: no cluster on this machine; then one whose record outlived it (Ray's
-        # /tmp/ray/ray_current_cluster, here a tmpfs of this namespace's own)
-        Path("/tmp/ray").mkdir(exist_ok=True)
-        subprocess.run(["mount", "--make-rprivate", "/"], check=True)  # never the host's
-        subprocess.run(["mount", "-t", "tmpfs", "none", "/tmp/ray"], check=True)
+        # /tmp/ray/ray_current_cluster, here in the tmpfs of this namespace's own: in_namespace)
+        assert not Path("/tmp/ray/ray_current_cluster").exists()
         report["auto"] = _cli(run_dir / "d", "backend.address=auto", *quick)
         Path("/tmp/ray/ray_current_cluster").write_text("127.0.0.1:6398")
         report["stale auto"] = _cli(run_dir / "g", "backend.address=auto", *quick)

@@ -20,10 +20,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from .conftest import make_config
+from .conftest import made_once, make_config
 from .test_ray import SMOKE, in_namespace, loopback_cluster, needs_cluster, shas
-
-pytestmark = pytest.mark.xdist_group("ray")  # one Ray cluster at once, as in test_ray.py
 
 GENERATIONS = 18  # long enough for a node to go and another to come, mid-run
 
@@ -64,10 +62,13 @@ def test_split_groups_actors_by_node_and_map_deals_ranges(tmp_path):
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory) -> Path:
+    """Serial's run of the smoke config, once for all of the session's workers."""
     from es_atari.core.loop import train
 
-    d = tmp_path_factory.mktemp("serial") / "run"
-    return train(make_config(*SMOKE, "backend=serial", f"budget.generations={GENERATIONS}"), d)
+    def run(d: Path) -> None:
+        train(make_config(*SMOKE, "backend=serial", f"budget.generations={GENERATIONS}"), d / "run")
+
+    return made_once(tmp_path_factory, "ray-nodes-serial", run) / "run"
 
 
 @needs_cluster

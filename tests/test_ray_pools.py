@@ -27,7 +27,6 @@ from . import test_ray
 from .conftest import make_config
 from .test_ray import GENERATIONS, SMOKE, in_namespace, loopback_cluster, needs_cluster, shas
 
-pytestmark = pytest.mark.xdist_group("ray")  # one Ray cluster at once, as in test_ray.py
 serial = test_ray.serial  # the fixture: serial's run of the same config, to compare with
 
 POOLED = ("backend=ray", "backend.replicas_per_actor=2")

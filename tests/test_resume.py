@@ -24,6 +24,7 @@ from .conftest import (
     PYTHON,
     ROOT,
     command,
+    made_once,
     make_config,
     pool_worker_pids,
     python_m,
@@ -46,11 +47,13 @@ def start(run_dir: Path, *extra: str, env: dict[str, str] | None = None) -> subp
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
-    """An uninterrupted run of 6 generations."""
-    d = tmp_path_factory.mktemp("reference") / "run"
-    out = run_cli(d, "budget.generations=6")
-    assert out.returncode == 0, out.stderr
-    return d
+    """An uninterrupted run of 6 generations, once for all of the session's workers."""
+
+    def run(d: Path) -> None:
+        out = run_cli(d / "run", "budget.generations=6")
+        assert out.returncode == 0, out.stderr
+
+    return made_once(tmp_path_factory, "resume-reference", run) / "run"
 
 
 @pytest.mark.slow

@@ -25,7 +25,7 @@ import pytest
 from es_atari.atari import files as atari_files
 from es_atari.core import atomic, checkpoint, lock, runlog
 
-from .conftest import BASE, ROOT, make_config, shas
+from .conftest import BASE, ROOT, made_once, make_config, shas
 from .conftest import run_cli as pool_cli
 
 # serial unless the backend is the point: its start is the quickest, its parameters the same
@@ -41,11 +41,14 @@ PAUSED = ROOT / "tests" / "paused_run.py"
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
-    """An uninterrupted run of 3 generations (checkpoints 1, 2 and 3 kept)."""
-    d = tmp_path_factory.mktemp("reference") / "run"
-    out = run_cli(d, GENERATIONS)
-    assert out.returncode == 0, out.stderr
-    return d
+    """An uninterrupted run of 3 generations (checkpoints 1, 2 and 3 kept), once for all of
+    the session's workers."""
+
+    def run(d: Path) -> None:
+        out = run_cli(d / "run", GENERATIONS)
+        assert out.returncode == 0, out.stderr
+
+    return made_once(tmp_path_factory, "rundir-faults-reference", run) / "run"
 
 
 def start_paused(run_dir: Path, log: Path, pause_at: list[str], *extra: str) -> subprocess.Popen:

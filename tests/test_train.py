@@ -15,7 +15,7 @@ from es_atari.core import checkpoint, runlog
 from es_atari.core.confdir import CONF_DIR
 from es_atari.core.loop import train
 
-from .conftest import ROOT, make_config, python_m
+from .conftest import ROOT, made_once, make_config, python_m
 
 SMOKE = ("budget=smoke", "game=Pong", "seed=0")
 
@@ -24,14 +24,23 @@ def run(tmp_path, name, *overrides):
     return train(make_config(*SMOKE, *overrides), tmp_path / name)
 
 
+BACKENDS = {
+    "serial": ("backend=serial",),
+    "pool1": ("backend=pool", "backend.workers=1"),
+    "pool2": ("backend=pool", "backend.workers=2"),
+}
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("runs")
-    return {
-        "serial": run(tmp, "serial", "backend=serial"),
-        "pool1": run(tmp, "pool1", "backend=pool", "backend.workers=1"),
-        "pool2": run(tmp, "pool2", "backend=pool", "backend.workers=2"),
-    }
+    """The smoke run on each backend, once for all of the session's workers."""
+
+    def each(tmp):
+        for name, overrides in BACKENDS.items():
+            run(tmp, name, *overrides)
+
+    tmp = made_once(tmp_path_factory, "train-runs", each)
+    return {name: tmp / name for name in BACKENDS}
 
 
 @pytest.mark.slow
