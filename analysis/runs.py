@@ -17,7 +17,7 @@ from es_atari.core.runlog import CONFIG_DIR, EVAL_FILE, PROGRESS_FILE, RUN_FILE,
 # The resolved config a run started with, in its CONFIG_DIR; a resume adds resumed-*.yaml beside it.
 CONFIG_FILE = "config.yaml"
 STALE_AFTER_S = 3600.0  # a "running" run silent for longer is shown as stale
-# Budgets that exist to show the pipeline works (es_atari/conf/budget/smoke.yaml: 3 generations,
+# Budgets that exist to show the pipeline works (conf/budget/smoke.yaml: 3 generations,
 # a shortened evaluation; a kind's own is <kind>_smoke, as mujoco_smoke.yaml): their runs are
 # never results, whatever their eval.json says.
 PIPELINE_BUDGET = "smoke"

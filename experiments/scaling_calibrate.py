@@ -29,7 +29,7 @@ from experiments.scaling_files import measure_checkpoints
 from experiments.scaling_standin import POPULATION, SpinTask, SpinWorker, small_update_s
 from experiments.scaling_workloads import ATARI_DIM, HUMANOID_DIM, tell_message
 
-NOISE_SIZE, NOISE_SEED = 250_000_000, 123  # the paper-size table (es_atari/conf/es/openai.yaml)
+NOISE_SIZE, NOISE_SEED = 250_000_000, 123  # the paper-size table (conf/es/openai.yaml)
 ACTORS = 8
 WAIT_COUNTS = (16, 256, 1024, 2880)
 

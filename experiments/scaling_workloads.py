@@ -1,6 +1,6 @@
 """The cluster model's workloads: episode CPU times drawn from the committed runs' logs.
 
-  atari_paper  the `paper` budget (es_atari/conf/budget/paper.yaml): 5,000 episodes + 50
+  atari_paper  the `paper` budget (conf/budget/paper.yaml): 5,000 episodes + 50
                evaluations a generation, the A3C FF network's 1,005,670 parameters; episode
                lengths measured at the `paper` budget's episode settings (its fixed 5,000-step
                cap) in the committed runs/bench/lengths/<Game>/seed=0 (budget=paper_lengths: 3
@@ -112,7 +112,7 @@ def checkpoint_every(budget: str) -> int:
     """Generations between checkpoints in the budget a workload stands for (its conf file)."""
     from omegaconf import OmegaConf
 
-    return int(OmegaConf.load(ROOT / f"es_atari/conf/budget/{budget}.yaml").checkpoint.every)
+    return int(OmegaConf.load(ROOT / f"conf/budget/{budget}.yaml").checkpoint.every)
 
 
 BUDGETS = {"atari_paper": "paper", "humanoid": "humanoid_paper"}  # each workload's budget

@@ -164,3 +164,12 @@ def test_no_core_module_names_a_kind_or_its_data():
         if (names := kind_names_in(p))
     }
     assert bad == {}
+
+
+def test_the_configs_are_the_top_level_conf_which_the_package_reaches_by_a_link():
+    from es_atari.core.confdir import CONF_DIR
+
+    top = ROOT / "conf"
+    assert top.is_dir() and not top.is_symlink() and (top / "config.yaml").is_file()
+    assert (PACKAGE / "conf").is_symlink() and CONF_DIR.resolve() == top
+    assert sorted(p.name for p in top.iterdir()) == sorted(p.name for p in CONF_DIR.iterdir())

@@ -1,5 +1,5 @@
-"""The Atari kind's config schema (Hydra structured configs): es_atari/conf/env/atari.yaml,
-es_atari/conf/policy/a3c_ff.yaml and es_atari/conf/es/openai.yaml are typed by these; the groups
+"""The Atari kind's config schema (Hydra structured configs): conf/env/atari.yaml,
+conf/policy/a3c_ff.yaml and conf/es/openai.yaml are typed by these; the groups
 every kind shares are es_atari/core/config.py's."""
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class ESConfig(ESCoreConfig):
     pair_starts: str = MISSING
 
 
-# group -> (its option in es_atari/conf/<group>/, its schema), registered as schema/<group>/<option>
+# group -> (its option in conf/<group>/, its schema), registered as schema/<group>/<option>
 SCHEMAS: dict[str, tuple[str, type]] = {
     "env": ("atari", EnvConfig),
     "policy": ("a3c_ff", PolicyConfig),

@@ -46,7 +46,7 @@ def noop_counts(rng: np.random.Generator, count: int, noop_max: int) -> np.ndarr
 
 @dataclass(frozen=True)
 class Preprocessing:
-    """The preprocessing parameters (es_atari/conf/env/atari.yaml holds the values and their
+    """The preprocessing parameters (conf/env/atari.yaml holds the values and their
     sources)."""
 
     frame_skip: int = 4

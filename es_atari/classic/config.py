@@ -1,5 +1,5 @@
-"""The classic-control kind's config schema (values: es_atari/conf/env/classic.yaml,
-es_atari/conf/policy/classic_mlp.yaml, es_atari/conf/es/classic.yaml); the groups every kind
+"""The classic-control kind's config schema (values: conf/env/classic.yaml,
+conf/policy/classic_mlp.yaml, conf/es/classic.yaml); the groups every kind
 shares are es_atari/core/config.py's."""
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ class ClassicESConfig(ESCoreConfig):
     calc_obstat_prob: float = MISSING
 
 
-# group -> (its option in es_atari/conf/<group>/, its schema), registered as schema/<group>/<option>
+# group -> (its option in conf/<group>/, its schema), registered as schema/<group>/<option>
 SCHEMAS: dict[str, tuple[str, type]] = {
     "env": (CLASSIC, ClassicEnvConfig),
     "policy": ("classic_mlp", ClassicPolicyConfig),

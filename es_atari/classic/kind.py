@@ -2,7 +2,7 @@
 for env=classic. Light to import: gymnasium and the MLP load where a method needs them.
 
 How it plugs into the core, as any kind does: its config schemas (config.py) and their yaml
-options (es_atari/conf/env/classic.yaml, policy/classic_mlp.yaml, es/classic.yaml, the budgets
+options (conf/env/classic.yaml, policy/classic_mlp.yaml, es/classic.yaml, the budgets
 classic_smoke and classic, and kind/classic.yaml that chooses them all), its replicas
 (replica.py), the evaluate step (`play`) and the evaluation at the end (evaluation.py), and one
 registration line in es_atari/kinds.py.
@@ -60,7 +60,7 @@ class ClassicKind(NormalisedObservations):
 
     name = CLASSIC
     schemas = SCHEMAS
-    budgets = ("classic_smoke", "classic")  # es_atari/conf/budget/ presets for this kind
+    budgets = ("classic_smoke", "classic")  # conf/budget/ presets for this kind
     packages = ("gymnasium",)
     keys_added_later: ClassVar[dict[str, Any]] = {"es.batch_rule": "members", "es.draw": 2.0}
     play = staticmethod(play)

@@ -1,9 +1,11 @@
 """Where the Hydra config tree is, and its top file read without Hydra.
 
-The tree is package data of es_atari (pyproject.toml), so an installed copy finds it as a checkout
-does; this is the one definition of its place, which the app (`hydra.main`), `compose`, the sweep
-tools and the tests read. The module imports only pyyaml, so that the backends (and their worker
-processes) read the defaults they fall back on without loading Hydra.
+The tree is the checkout's top-level conf/. The package reaches it by es_atari/conf, a link to
+../conf, and a wheel build copies it through the link as package data (pyproject.toml), so an
+installed copy finds it as a checkout does; this is the one definition of its place, which the
+app (`hydra.main`), `compose`, the sweep tools and the tests read. The module imports only
+pyyaml, so that the backends (and their worker processes) read the defaults they fall back on
+without loading Hydra.
 """
 
 from __future__ import annotations
@@ -31,6 +33,6 @@ def default(group: str) -> dict[str, Any]:
 
 
 def option(group: str, name: str) -> dict[str, Any]:
-    """One option's file of a group (es_atari/conf/<group>/<name>.yaml), as written."""
+    """One option's file of a group (conf/<group>/<name>.yaml), as written."""
     with (CONF_DIR / group / f"{name}.yaml").open() as f:
         return yaml.safe_load(f)

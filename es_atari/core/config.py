@@ -2,7 +2,7 @@
 
 The dataclasses give every group a schema, so Hydra itself refuses a misspelt key or a value of
 the wrong type; the rest of the package is handed a `Config` instance, never a dict. The values,
-each with its source, live in es_atari/conf/. es_atari/core/validation.py checks ranges,
+each with its source, live in conf/. es_atari/core/validation.py checks ranges,
 finiteness and cross-field rules once, before any work, and raises ConfigError with a one-line
 message naming the bad value and the valid choices. `migrate_saved_config` reads the config an
 older run directory saved.
@@ -128,7 +128,7 @@ class ResumeConfig:
 class Config:
     game: str = MISSING
     seed: int = MISSING
-    # Typed by the chosen group option's schema (es_atari/conf/<group>/<option>.yaml names it): a
+    # Typed by the chosen group option's schema (conf/<group>/<option>.yaml names it): a
     # kind's (es_atari/core/kinds.py `Kind.schemas`). env.kind says which kind.
     env: Any = MISSING
     policy: Any = MISSING
@@ -163,12 +163,12 @@ RAY_ADDRESS = re.compile(r"auto|ray://\S+|[A-Za-z0-9.\-\[\]:]+:\d{1,5}")
 
 
 def group_schemas() -> dict[str, dict[str, tuple[str, type]]]:
-    """kind -> group -> (the option of es_atari/conf/<group>/ it types, its schema)."""
+    """kind -> group -> (the option of conf/<group>/ it types, its schema)."""
     return {name: kinds.get(name).schemas for name in kinds.names()}
 
 
 def register_configs() -> None:
-    """The schema and the resolvers the yaml files in es_atari/conf/ use; idempotent."""
+    """The schema and the resolvers the yaml files in conf/ use; idempotent."""
     store = ConfigStore.instance()
     store.store(name="base_config", node=Config)
     # Each group option's yaml starts from its schema: `- /schema/<group>/<option>@_here_`.
@@ -206,7 +206,7 @@ def slug(name: object) -> str:
 
 def per_game(table: Any, game: str) -> int:
     """The resolver `${per_game:${budget.per_game},${game}}`: a budget's frames for this game,
-    by its canonical name (es_atari/conf/budget/table1.yaml: timesteps per MuJoCo task)."""
+    by its canonical name (conf/budget/table1.yaml: timesteps per MuJoCo task)."""
     found = kinds.find_target(str(game))
     name = found[1].name if found is not None else str(game)
     if name not in table:
@@ -283,7 +283,7 @@ def migrate_saved_config(saved: Any) -> dict[str, Any]:
 
 
 def _neutral_defaults() -> dict[str, dict[str, Any]]:
-    """es_atari/conf/config.yaml's evaluate, checkpoint, resume and backend groups (read once per
+    """conf/config.yaml's evaluate, checkpoint, resume and backend groups (read once per
     process: every config comparison and checkpoint migrates its config)."""
     return {group: default(group) for group in ("evaluate", "checkpoint", "resume", "backend")}
 

@@ -53,9 +53,9 @@ class Kind(Protocol):
     """One kind of environment, as the core and the tools see it."""
 
     name: str  # env.kind in a config
-    # group -> (the option of es_atari/conf/<group>/ this kind's schema types, the schema dataclass)
+    # group -> (the option of conf/<group>/ this kind's schema types, the schema dataclass)
     schemas: dict[str, tuple[str, type]]
-    budgets: tuple[str, ...]  # es_atari/conf/budget/ presets written for this kind
+    budgets: tuple[str, ...]  # conf/budget/ presets written for this kind
     unit: str  # what its progress.csv `frames` count: "frames" (emulator frames), "timesteps"
     # result-changing keys added since this kind's first runs, with the value they used then
     keys_added_later: dict[str, Any]
@@ -143,7 +143,7 @@ def get(name: str) -> Kind:
 
 def choice(kind: Kind) -> str:
     """How the command line chooses `kind`, for error messages: its `kind=` preset and the
-    groups and budgets it stands for (es_atari/conf/kind/<name>.yaml)."""
+    groups and budgets it stands for (conf/kind/<name>.yaml)."""
     groups = " ".join(f"{group}={option}" for group, (option, _) in kind.schemas.items())
     return f"kind={kind.name} ({groups}; budgets {', '.join(kind.budgets)})"
 

@@ -16,7 +16,7 @@ killed mid-way) are written again. Its writer starts with `purge_step` = the che
 shown once, with the values progress.csv keeps. Nothing already written is rewritten: each
 writer appends its own new event file.
 
-The switch is a Hydra callback (es_atari/conf/logging/tensorboard.yaml): it turns the writer on
+The switch is a Hydra callback (conf/logging/tensorboard.yaml): it turns the writer on
 for the jobs of that command only, and is recorded in the run's .hydra/hydra.yaml and
 overrides.yaml (so the command that continues a run keeps it). It changes no result.
 """
@@ -153,7 +153,7 @@ except ImportError:  # pragma: no cover - hydra is a dependency
 
 
 class TensorBoardCallback(Callback):
-    """es_atari/conf/logging/tensorboard.yaml's hydra.callbacks entry: on for each job of the
+    """conf/logging/tensorboard.yaml's hydra.callbacks entry: on for each job of the
     command."""
 
     def __init__(self, subdir: str = DIR) -> None:

@@ -147,7 +147,7 @@ class Checks:
         self.need(size >= dim, "es.noise.size", size, valid)
 
 
-PLACEMENTS = ("fit", "all")  # backend.placement (es_atari/conf/backend/ray.yaml)
+PLACEMENTS = ("fit", "all")  # backend.placement (conf/backend/ray.yaml)
 
 
 def validate(cfg: Config) -> Target:

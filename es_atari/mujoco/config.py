@@ -1,5 +1,5 @@
-"""The MuJoCo kind's config schema (paper §4.1; values: es_atari/conf/env/mujoco.yaml,
-es_atari/conf/policy/mlp.yaml, es_atari/conf/es/mujoco.yaml); the groups every kind shares are
+"""The MuJoCo kind's config schema (paper §4.1; values: conf/env/mujoco.yaml,
+conf/policy/mlp.yaml, conf/es/mujoco.yaml); the groups every kind shares are
 es_atari/core/config.py's."""
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class MujocoESConfig(ESCoreConfig):
     reward_shift: float = 0.0
 
 
-# group -> (its option in es_atari/conf/<group>/, its schema), registered as schema/<group>/<option>
+# group -> (its option in conf/<group>/, its schema), registered as schema/<group>/<option>
 SCHEMAS: dict[str, tuple[str, type]] = {
     "env": ("mujoco", MujocoEnvConfig),
     "policy": ("mlp", MLPPolicyConfig),

@@ -149,7 +149,7 @@ class MujocoKind(NormalisedObservations):
         "humanoid",
         "humanoid_walk",
         "humanoid_paper",
-    )  # es_atari/conf/budget/ presets for MuJoCo
+    )  # conf/budget/ presets for MuJoCo
     packages = ("mujoco", "gymnasium")
     keys_added_later: ClassVar[dict[str, Any]] = {
         "es.update": "openai",

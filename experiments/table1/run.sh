@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Table 1 as it was run for runs/results/table1: the six MuJoCo tasks x seeds 0, 1, 2 at the
-# `table1` budget (es_atari/conf/sweep/mujoco_table1.yaml: seed by seed, the longest task first), one job
+# `table1` budget (conf/sweep/mujoco_table1.yaml: seed by seed, the longest task first), one job
 # at a time on a pool of every core, in the background at the lowest priority, resumed until
 # every job is done (experiments/resume.sh). Each finished run is committed by
 # experiments/collect.py:

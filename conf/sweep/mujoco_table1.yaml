@@ -1,6 +1,6 @@
 # @package _global_
 # The paper's Table 1: the six MuJoCo tasks x 3 seeds (the paper averages 6 re-runs), each at the
-# `table1` budget (es_atari/conf/budget/table1.yaml: timesteps per task, and why the table takes about
+# `table1` budget (conf/budget/table1.yaml: timesteps per task, and why the table takes about
 # 5 h on 2 cores).
 #   python -m es_atari +sweep=mujoco_table1                        # 18 jobs, one after another
 #   python -m es_atari +sweep=mujoco_table1 budget=mujoco_smoke    # every task, quickly
@@ -20,7 +20,7 @@ hydra:
     dir: runs/sweeps/mujoco_table1/${budget.name}
     subdir: ${slug:${game}}/seed=${seed}
   sweeper:
-    # Seed by seed, and within a seed the longest task first (es_atari/conf/budget/table1.yaml: Walker2d
+    # Seed by seed, and within a seed the longest task first (conf/budget/table1.yaml: Walker2d
     # and Hopper are 90% of the timesteps): each seed's table is complete before the next seed
     # starts, and side by side (+launcher=parallel) the long jobs do not finish last.
     params:

@@ -5,7 +5,7 @@
 # The policy and ES settings are the reference's, openai/evolution-strategies-starter
 # configurations/humanoid.json: 256-256 tanh units (policy.args.hidden_dims), action noise 0.01,
 # observation normalisation (calc_obstat_prob 0.01), noise_stdev 0.02, Adam stepsize 0.01,
-# l2coeff 0.005, timesteps_per_batch 1e5 (es_atari/conf/es/mujoco.yaml has the rest). Its
+# l2coeff 0.005, timesteps_per_batch 1e5 (conf/es/mujoco.yaml has the rest). Its
 # episodes_per_batch (10,000 episodes, 1e7 timesteps a batch once episodes last 1,000 steps) is
 # sized for 1,440 CPUs; the batch here was chosen on 2 cores by the short runs under
 # runs/tuning/humanoid-batch/ (docs/mujoco.md, "Humanoid: the batch").
