@@ -51,7 +51,6 @@ class Node:
         self.in_flight = in_flight
         self.hungry: deque[int] = deque(i for _ in range(in_flight) for i in range(len(children)))
         self.calls, self._ranges, self.ranges_dealt = 0, itertools.count(), 0
-        self.tasks_dealt = 0
         self.ranges = [0] * len(children)  # calls in flight to each child
         self.parent: Node | None = None
         self.index, self.asking = 0, False
@@ -99,11 +98,6 @@ class Node:
 
         return deal
 
-    def undealt(self) -> int:
-        """The tasks a range is sized from: those this node holds (first_to_finish's driver:
-        those its batch still needs)."""
-        return len(self.pool)
-
     def latency(self, i: int) -> float:
         """One message to child i or back: none between the driver and its own machine's
         dealer when the generation says so (`local_first`), a network's otherwise."""
@@ -112,11 +106,10 @@ class Node:
 
     def deal(self, i: int) -> None:
         c, sim = self.gen.costs, self.gen.sim
-        k = max(self.floor[i], self.undealt() // (self.divisor * len(self.children)))
+        k = max(self.floor[i], len(self.pool) // (self.divisor * len(self.children)))
         ids = [self.pool.popleft() for _ in range(1 if self.pipes else min(k, len(self.pool)))]
         self.calls += 1
         self.ranges_dealt += 1
-        self.tasks_dealt += len(ids)
         child = self.children[i]
         self.ranges[i] += 1
         back = lambda: sim.after(self.latency(i), lambda: self.back(i, ids))  # noqa: E731

@@ -86,7 +86,10 @@ def predict(row: dict[str, Any], cal: dict[str, Any], probe: dict[str, float]) -
     )
     episodes = [row["cpu_s"] / row["tasks"]] * row["tasks"]
     divisor = chunk_divisor()
-    rounds = Rounds(split=True, checkpoint_every=1, save_s=probe["save_s"])
+    # the path the row measured: node pools take the split and the tell in one round since
+    # 2026-12-25 (its split_s 0); rows measured before played them as two
+    fused = row.get("split_s") == 0
+    rounds = Rounds(split=not fused, checkpoint_every=1, save_s=probe["save_s"])
     model = DealerGeneration(
         *(layout, costs, Update(), episodes),
         **dict(chunks=divisor, floor=1.0, divisor=divisor, pipes=True, feed=0.0),
@@ -96,12 +99,13 @@ def predict(row: dict[str, Any], cal: dict[str, Any], probe: dict[str, float]) -
     out = model.run()
     generation = out["seconds_per_generation"] + probe["driver_files_s"]
     marks = model.marks
+    split_end = marks["map"] if fused else marks["split"]
     return {
         "predicted_generation_s": generation,
         "predicted_overhead_s": generation - row["cpu_s"] / cpus,
         "predicted_play_s": marks["map"],
-        "predicted_split_s": marks["split"] - marks["map"],
-        "predicted_tell_s": marks["tell_end"] - marks["split"],
+        "predicted_split_s": split_end - marks["map"],
+        "predicted_tell_s": marks["tell_end"] - split_end,
         "predicted_checkpoint_s": marks["tell"] - marks["tell_end"],
     }
 

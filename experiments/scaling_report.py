@@ -69,15 +69,16 @@ def speedup_only(cal: dict[str, Any], samples: int) -> dict[str, Any]:
 
 
 def rounds_of(cal: dict[str, Any]) -> dict[str, Rounds]:
-    """Each workload's rounds after the map, as the loop plays them: the split's, the tell's
-    and its budget's checkpoints at the replica's measured save (measured now where the
-    calibration is from before it was)."""
+    """Each workload's rounds after the map, as the loop plays them on node pools: the split
+    and the tell in one round (es_atari/core/backends/ray.py split_then_broadcast), and its
+    budget's checkpoints at the replica's measured save (measured now where the calibration is
+    from before it was)."""
     if "checkpoint_s" not in cal:
         from experiments.scaling_files import measure_checkpoints
 
         cal["checkpoint_s"] = measure_checkpoints()
     return {
-        base: Rounds(True, checkpoint_every(budget), cal["checkpoint_s"][base])
+        base: Rounds(False, checkpoint_every(budget), cal["checkpoint_s"][base])
         for base, budget in BUDGETS.items()
     }
 

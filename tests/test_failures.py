@@ -66,6 +66,40 @@ def test_unknown_message_kind_and_unknown_method_are_errors(pool):
         pool._workers[1].recv()
 
 
+class Raiser:
+    """A worker whose task fails in a generator, as a replica's code might."""
+
+    def run(self, task: int) -> int:
+        return sum(self._exhausted(task))
+
+    def _exhausted(self, task: int):
+        yield next(iter(()))  # StopIteration inside a generator: a RuntimeError (PEP 479)
+
+
+def test_a_workers_traceback_reaches_status_json_not_only_its_one_line(tmp_path):
+    from es_atari.core.backends.ray_cluster import error_of
+    from es_atari.core.rundir import RunDir
+
+    backend = make_backend("pool", Raiser, 1)
+    try:
+        with pytest.raises(WorkerError) as raised:
+            backend.map([1])
+    finally:
+        backend.close()
+    failure = raised.value
+    assert str(failure).endswith("failed: RuntimeError: generator raised StopIteration")
+    assert "in _exhausted" in failure.details and "\n" not in str(failure)
+    # a node pool's actor passes it on: the driver keeps the replica's traceback, not its own
+    relayed = error_of("actor 0", None, failure)
+    assert relayed.details == failure.details and "actor 0 failed: WorkerError" in str(relayed)
+    run = RunDir(tmp_path, {}, None, [])
+    with pytest.raises(TrainingStopped), run.outcome_recorded():
+        raise TrainingStopped(f"{relayed}; the last checkpoint") from relayed
+    status = runlog.read_json(tmp_path / runlog.STATUS_FILE)
+    assert status["state"] == "failed" and "\n" not in status["error"]
+    assert status["worker_traceback"] == failure.details
+
+
 def test_a_silent_worker_is_killed_at_the_deadline_not_waited_for():
     backend = make_backend("pool", functools.partial(Sleeper, "w"), 2, deadline=Deadline(1.0))
     try:

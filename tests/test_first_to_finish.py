@@ -21,7 +21,7 @@ from es_atari.core.loop import train
 
 from .conftest import make_config, python_m, shas
 from .test_ray import in_namespace, loopback_cluster, needs_cluster
-from .test_ray_workers import Converting, Episodes, Play
+from .test_ray_workers import Compiling, Converting, Episodes, Play
 
 CARTPOLE = ("kind=classic", "budget=classic_smoke", "game=CartPole", "seed=0")
 FIRST = (*CARTPOLE, "backend=pool", "backend.workers=2", "es.batch_rule=first_to_finish")
@@ -76,6 +76,25 @@ def test_a_full_batch_cuts_the_episodes_still_playing_on_a_pool(tmp_path):
         again = pool.map([Play(2, 0.05)] * 4)
         assert {r[2] for r in again} == pids and pool.failures() == 0
         assert pool.map([Play(1, 0.0)]) == [None]  # a closed generation's task: not played
+    finally:
+        pool.close()
+
+
+def test_a_cut_waits_out_a_numba_compile_and_lands_after_it(tmp_path):
+    """A cut raised inside numba's compiler would end its typing registries' generators for
+    good, and every later compile in the worker would fail: it waits until the compiler lets
+    go, then cuts."""
+    pool = PoolBackend(Compiling, 2)
+    marks = tmp_path / "marks"
+    try:
+        pool.map([Play(0, 0.0)] * 4)  # both workers up: the long task is the first dealt
+        tasks = [Play(1, 60.0, str(marks))] + [Play(1, 0.05)] * 3
+        started = time.monotonic()
+        results = pool.map(tasks, full_after(2))
+        took = time.monotonic() - started
+        assert results[0] is None and took < 10, (results, took)  # cut, once released
+        assert marks.read_text().split()[:2] == ["locked", "released"]  # not inside numba
+        assert pool.failures() == 0 and pool.map([Play(2, 0.0)] * 2)[0] is not None
     finally:
         pool.close()
 
@@ -177,7 +196,6 @@ def test_a_bad_batch_rule_or_draw_is_refused_in_one_line(tmp_path, override, nee
 
 @needs_cluster
 @pytest.mark.slow
-@pytest.mark.xdist_group("ray")
 def test_a_full_batch_cuts_the_episodes_playing_on_every_node_pool(tmp_path):
     out = in_namespace("tests.test_first_to_finish", str(tmp_path / "run"), timeout=300)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
@@ -187,6 +205,11 @@ def test_a_full_batch_cuts_the_episodes_playing_on_every_node_pool(tmp_path):
     assert report["long_started"] >= 1, report  # some were playing when the batch filled
     assert report["next_whole"] and report["failures"] == 0, report
     assert report["after_kill_played"] >= 30 and report["after_kill_failures"] == 1, report
+    # a run through the loop on the node pools (its replicas' numba kernels loaded in their
+    # first episodes, where a cut must wait: Cutter), each generation's pairs logged
+    population = make_config(*CARTPOLE).es.population
+    assert len(report["run_pairs"]) == 3 and min(report["run_pairs"]) >= population // 2, report
+    assert report["run_shas"] == 3, report
 
 
 def main(run_dir: str) -> None:
@@ -225,6 +248,17 @@ def main(run_dir: str) -> None:
             report["after_kill_failures"] = backend.failures()
         finally:
             backend.close()
+        config = make_config(
+            *CARTPOLE,
+            "es.batch_rule=first_to_finish",
+            "backend=ray",
+            f"backend.address={cluster.address}",
+            "backend.replicas_per_actor=2",
+            "evaluate.at_end=false",
+        )
+        run = train(config, Path(run_dir) / "cartpole")
+        report["run_pairs"] = [len(batches.decode(p)) for p in _pairs(run)]
+        report["run_shas"] = len(set(shas(run)))
 
 
 if __name__ == "__main__":

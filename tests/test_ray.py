@@ -149,7 +149,9 @@ def test_an_actor_killed_mid_generation_costs_nothing(tmp_path, serial):
     d = tmp_path / "run"
     out = in_cluster("kill", str(d))
     report = json.loads((tmp_path / "report.json").read_text())
-    assert report["map"] and report["broadcast"] == [8, 8] and report["failures"] >= 2
+    # a broadcast is answered by the actors up, one still starting takes it after its replay
+    assert report["map"] and set(report["broadcast"]) == {8} and report["failures"] >= 2
+    assert report["after_started"] == [8, 8], report
     line = _one_failure(d, serial, out, f"(pid {report['killed']} on 127.0.0.1) died")
     assert "task(s) dealt again" in line and "started in its place, replaying" in line
 
@@ -356,6 +358,10 @@ def _scenario(name: str, run_dir: Path, address: str, report: dict) -> None:
         report["map"] = backend.map(tasks) == [(7, t) for t in tasks]
         report["broadcast"] = backend.broadcast("add", 1, str(run_dir.parent / "b"))
         report["failures"] = backend.failures()
+        up_by = time.monotonic() + 120  # a replacement still starting took it behind its replay
+        while not all(backend._ready(s) for s in backend._slots) and time.monotonic() < up_by:
+            time.sleep(0.2)
+        report["after_started"] = backend.broadcast("add", 0)
         backend.close()
         threading.Thread(
             target=_kill_an_actor_mid_generation, args=(run_dir, report), daemon=True

@@ -29,8 +29,6 @@ from .conftest import ROOT, make_config
 from .test_hashes import SMOKE_SHA256
 from .test_ray import SMOKE, in_namespace, loopback_cluster, needs_cluster, shas
 
-pytestmark = pytest.mark.xdist_group("ray")  # one Ray cluster at once, as in test_ray.py
-
 # tests/test_ray.py's smoke run, for the smoke budget's 3 generations: its parameters are
 # serial's, SMOKE_SHA256 (tests/test_hashes.py), however its workers fail and it is resumed
 GENERATIONS = len(SMOKE_SHA256)
@@ -149,18 +147,19 @@ def _stop_a_pool_in_the_tell(address: str, run_dir: Path, report: dict, stopped:
     from es_atari.core.backends.ray import RayBackend
     from es_atari.core.loop import train
 
-    broadcast, lose = RayBackend.broadcast, RayBackend._lose
+    # node pools take the split and the tell in one call (RayBackend.split_then_broadcast)
+    both, lose = RayBackend.split_then_broadcast, RayBackend._lose
     clock: dict[str, float] = {}
 
-    def stopping(self, method, *args):
+    def stopping(self, split, split_args, method, args):
         if method != "tell" or args[0] != STOP_AT or stopped:
-            return broadcast(self, method, *args)
+            return both(self, split, split_args, method, args)
         stopped.extend(_pool_of(ray.get(self._slots[-1].where)[2]))
         for pid in stopped:  # the actor first: it takes no call while its pool is stopped
             os.kill(pid, signal.SIGSTOP)
         report["stopped"], clock["stopped"] = stopped, time.monotonic()
         try:
-            return broadcast(self, method, *args)
+            return both(self, split, split_args, method, args)
         finally:
             report["tell_s"] = round(time.monotonic() - clock["stopped"], 2)
 
@@ -175,12 +174,12 @@ def _stop_a_pool_in_the_tell(address: str, run_dir: Path, report: dict, stopped:
             }
         return lose(self, slot, error, lost_tasks)
 
-    RayBackend.broadcast, RayBackend._lose = stopping, timed_lose  # type: ignore[method-assign]
+    RayBackend.split_then_broadcast, RayBackend._lose = stopping, timed_lose  # type: ignore[method-assign]
     try:
         overrides = (*POOLS, f"backend.address={address}", f"budget.generations={GENERATIONS}")
         train(make_config(*SMOKE, *overrides), run_dir)
     finally:
-        RayBackend.broadcast, RayBackend._lose = broadcast, lose  # type: ignore[method-assign]
+        RayBackend.split_then_broadcast, RayBackend._lose = both, lose  # type: ignore[method-assign]
 
 
 def _tell(run_dir: Path) -> None:

@@ -50,13 +50,18 @@ def test_split_groups_actors_by_node_and_map_deals_ranges(tmp_path):
     # an actor unavailable once: a range is sent again (no failure); a broadcast is not sent
     # twice (its actor is taken for dead and replaced, replaying)
     assert report["unavailable_map_same"] and report["failures_after_unavailable_map"] == 0
-    assert report["broadcast"] == [6, 6, 6] and report["failures_after_broadcast"] == 1
+    # (an actor still starting answers later, checked then: not waited for by a broadcast)
+    assert set(report["broadcast"]) == {6} and len(report["broadcast"]) >= 2, report
+    assert report["failures_after_broadcast"] == 1
     assert "unavailable, taken for dead" in log and "replaying 1 broadcast(s)" in log
     # an actor that dies mid-map: its replacement takes 8 s to start, and the others deal on
     # meanwhile (they play all 200 tasks before it is up); it then catches up on the broadcasts
     assert report["slow_map_same"] and report["failures_after_slow"] == 1
     assert report["results_while_starting"] > 0 and report["slow_map_s"] < 6.0
-    assert report["after_slow"] == [6, 6, 6]
+    # a broadcast does not wait for the replacement still building: the others answer, and it
+    # takes the broadcast after its replay, checked once it is up (then all three agree)
+    assert set(report["after_slow"]) == {6} and len(report["after_slow"]) >= 2, report
+    assert report["after_started"] == [6, 6, 6], report
     assert report["slowest_task_s"] < 2.0, report["slowest_task_s"]
 
 
@@ -99,7 +104,7 @@ def test_a_hung_tell_costs_a_few_median_tells_and_an_unplaced_replacement_is_dro
     """Deadlines from the phase's own answers: an actor that hangs in a broadcast is killed
     after a few of that broadcast's median answers (not a task's, not 600 s), its replacement's
     build and replay are not timed, and a replacement that finds no free CPU is dropped within
-    its start deadline, the broadcast answered by the actors left."""
+    its start deadline; the broadcasts meanwhile are answered by the actors left, not held."""
     log = in_cluster("deadlines", tmp_path / "run")
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["hung_answers"] == [0, 0] and report["hung_failures"] == 1, report
@@ -107,7 +112,8 @@ def test_a_hung_tell_costs_a_few_median_tells_and_an_unplaced_replacement_is_dro
     assert "was silent for 2 s" in log and "killed as hung" in log
     assert report["slowest_timed_s"] < 1.0, report  # no build or replay among the timed answers
     assert report["unplaced_started"] is False, report
-    assert report["unplaced_answers"] == [0] and report["unplaced_s"] < 60, report
+    assert report["unplaced_answers"] == [0] and report["unplaced_s"] < 5, report  # not held
+    assert report["dropped_s"] < 60, report
     assert "did not start in" in log and "dropped, its work dealt to the 1 actor(s) left" in log
     assert report["workers_after"] == 1
 
@@ -204,6 +210,10 @@ def _slow_replacement(backend, slow: Path, report: dict) -> None:
             sum(0 < t - lost[0] < 7.5 for t, _ in results) if lost else 0
         )
         report["after_slow"] = backend.broadcast("add", 0)
+        up_by = time.monotonic() + 60
+        while not all(backend._ready(s) for s in backend._slots) and time.monotonic() < up_by:
+            time.sleep(0.2)
+        report["after_started"] = backend.broadcast("add", 0)
         # the replacement's 8 s build is no task's time: the deadline did not grow with it
         report["slowest_task_s"] = max(backend._deadline.answers["task"])
     finally:
@@ -273,6 +283,10 @@ def _deadlines(address: str, run_dir: Path, report: dict) -> None:
         started = time.monotonic()
         report["unplaced_answers"] = backend.broadcast("hang", "")
         report["unplaced_s"] = round(time.monotonic() - started, 1)
+        while backend.workers > 1 and time.monotonic() - started < 120:
+            time.sleep(0.5)
+            backend.broadcast("hang", "")  # each round looks at the starting one's deadline
+        report["dropped_s"] = round(time.monotonic() - started, 1)
         report["workers_after"] = backend.workers
         backend.failures()
     finally:

@@ -53,6 +53,11 @@ def test_a_pool_per_actor_gives_serials_theta_fed_range_after_range(tmp_path, se
         assert fed == tasks and [n for n in calls if n].count(1) <= 1, report["maps"]
         assert len([n for n in calls if n]) > len(report["actors"]), report["maps"]
         assert calls.count(0) == len(report["actors"]), calls  # each pool's last call answers
+    # the split and the tell in one call to each node pool a generation, not two
+    sent = report["sent"]
+    assert sent["split_then_broadcast"] == GENERATIONS * len(report["actors"]), sent
+    assert "share_gradient" not in sent and "tell" not in sent, sent
+    assert (df["split_s"] == 0).all() and (df["tell_s"] > 0).all()
 
 
 @needs_cluster
@@ -105,6 +110,10 @@ def _stop_a_replica(run_dir: Path, report: dict) -> None:
 
 
 def main(name: str, run_dir: str) -> None:
+    import collections
+
+    import ray
+
     from es_atari.core.backends import ray as backend
     from es_atari.core.loop import train
 
@@ -112,9 +121,14 @@ def main(name: str, run_dir: str) -> None:
         maps: list[tuple[int, list[int]]] = []  # per map: its tasks, the tasks of each call
         send, deal = backend.RayBackend._send, backend.RayBackend.map
 
+        sent: list[str] = []  # the method each call names (a broadcast's is in the store)
+
         def counted(self, slot, method, args, size, **kw):
             if method == "run_chunk":
                 maps[-1][1].append(len(pickle.loads(args[0])))
+            elif method == "call":
+                message = args[0] if isinstance(args[0], bytes) else ray.get(args[0])
+                sent.append(pickle.loads(message)[0])
             return send(self, slot, method, args, size, **kw)
 
         def mapped(self, tasks):
@@ -128,6 +142,7 @@ def main(name: str, run_dir: str) -> None:
         overrides = (*POOLED, f"backend.address={cluster.address}", *extra)
         train(make_config(*SMOKE, *overrides, f"budget.generations={GENERATIONS}"), Path(run_dir))
         report["maps"] = [(tasks, sum(calls), calls) for tasks, calls in maps]
+        report["sent"] = dict(collections.Counter(sent))
 
 
 if __name__ == "__main__":

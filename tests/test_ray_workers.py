@@ -92,3 +92,25 @@ class Converting(Episodes):
             if self.mode == "swallow":
                 return task.generation, -1.0, os.getpid()
             raise RuntimeError("generator raised StopIteration") from e
+
+
+class Compiling(Episodes):
+    """An episode that marks its start and first holds numba's compiler lock for a second, as
+    a kernel compiled or loaded on first use does ("released" is marked once it lets go)."""
+
+    def __init__(self) -> None:
+        from numba.core.compiler_lock import global_compiler_lock  # imported before any task
+
+        self.lock = global_compiler_lock
+
+    def run(self, task: Play) -> tuple[int, float, int]:
+        if task.mark:
+            with open(task.mark, "a") as f:
+                f.write("locked\n")
+            with self.lock:
+                end = time.monotonic() + 1.0
+                while time.monotonic() < end:
+                    time.sleep(0.005)
+            with open(task.mark, "a") as f:
+                f.write("released\n")
+        return super().run(task)

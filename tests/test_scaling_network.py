@@ -77,6 +77,7 @@ PARTITIONED = (  # CartPole on 3 machines' node pools, long enough to cut one of
 
 @needs_namespaces
 @pytest.mark.slow
+@pytest.mark.cluster  # a Ray cluster of 3 nodes: dealt with the others (tests/conftest.py)
 @pytest.mark.skipif(not (shutil.which("cc") or shutil.which("gcc")), reason="no C compiler")
 def test_a_node_partitioned_mid_run_costs_its_work_not_the_run(tmp_path):
     """3 Ray nodes on the switch; after 2 generations every frame to and from the third is
@@ -123,6 +124,9 @@ def test_a_node_partitioned_mid_run_costs_its_work_not_the_run(tmp_path):
     assert shas(run) == shas(serial)
     log = pd.read_csv(run / "progress.csv")
     assert log["worker_failures"].sum() >= 1, out[-3000:]
-    # the run goes on: Ray's own 60 s heartbeat timeout may come first (docs/scaling.md,
-    # "Workers that die"), and the generations after the cut are played on 2 nodes
-    assert took < 240, took
+    # the run goes on without waiting for Ray's own 60 s heartbeat timeout: the call found
+    # silent at its deadline (3 s), the replacement that cannot start dropped at its start's,
+    # the checkpoint taken by a started node (docs/scaling.md, "Workers that die")
+    slowest = log["generation_s"].max()
+    print(f"after the cut: {took:.1f} s to the end, the slowest generation {slowest:.1f} s")
+    assert took < 240 and slowest < 45, (took, log["generation_s"].tolist())

@@ -152,7 +152,8 @@ def _train(
     except CapacityError as e:  # the same command would be refused again: no "Continue with"
         raise TrainingStopped(str(e)) from e
     except (WorkerError, NonFiniteError) as e:
-        raise TrainingStopped(f"{e}; {run.last_checkpoint_note()}") from e
+        where = " (its traceback: status.json)" if getattr(e, "details", "") else ""
+        raise TrainingStopped(f"{e}{where}; {run.last_checkpoint_note()}") from e
     run.set_status(state="finished")
     log.info("finished: %s", run.path)
 
@@ -195,17 +196,22 @@ def run_generations(
         if done.pair_ids is not None:
             batches.append(generation, done.pair_ids)
         # tell: each machine's workers compute the gradient once between them, then every
-        # replica takes the step itself (es_atari/core/shared_gradient.py)
-        split = backend.split("share_gradient", generation, used, done.returns_by_pair)
-        fallbacks = said.count(split)  # workers not sharing in memory: said once, counted
-        split_at = time.perf_counter()
+        # replica takes the step itself (es_atari/core/shared_gradient.py); one round to each
+        # machine where the backend can (Ray's node pools), else the split's and the tell's
         shared = kind.broadcast(config, done.kind_state)  # with the returns: scalars, no theta
-        infos = backend.broadcast("tell", generation, used, done.returns_by_pair, shared)
+        returns = done.returns_by_pair
+        split, infos, split_s = backend.split_then_broadcast(
+            "share_gradient",
+            (generation, used, returns),
+            "tell",
+            (generation, used, returns, shared),
+        )
+        fallbacks = said.count(split)  # workers not sharing in memory: said once, counted
         info = _agreed(generation, infos)  # tell: every replica applied the same update
         phases = {  # the driver's wall time in each: where a cluster's overhead goes
             "play_s": round(played - started, 4),
-            "split_s": round(split_at - played, 4),
-            "tell_s": round(time.perf_counter() - split_at, 4),
+            "split_s": round(split_s, 4),
+            "tell_s": round(time.perf_counter() - played - split_s, 4),
         }
 
         driver.generation += 1  # log

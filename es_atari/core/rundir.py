@@ -138,6 +138,8 @@ class RunDir:
             self.status["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
             if state == "failed":
                 self.status["traceback"] = traceback.format_exc()
+                if worker := _worker_traceback(e):
+                    self.status["worker_traceback"] = worker
             unrecorded = self._record(state)
             if unrecorded and isinstance(e, TrainingStopped):
                 raise TrainingStopped(self._with_record(str(e), unrecorded)) from None
@@ -355,3 +357,16 @@ def _resume_point(run_dir: Path, config: Config) -> dict[str, Any] | None:
     if differences:
         log.warning("resuming with a changed config: %s", "; ".join(differences))
     return checkpoint.latest_valid(run_dir)
+
+
+def _worker_traceback(e: BaseException) -> str:
+    """The traceback a worker sent with its failure (WorkerError.details), found along the
+    chain of what the driver raised: status.json keeps it beside the driver's own."""
+    seen: set[int] = set()
+    cause: BaseException | None = e
+    while cause is not None and id(cause) not in seen:
+        seen.add(id(cause))
+        if details := getattr(cause, "details", ""):
+            return str(details)
+        cause = cause.__cause__ or cause.__context__
+    return ""

@@ -114,10 +114,12 @@ PROGRESS_COLUMNS: dict[str, str] = {
     "pop_length_max": "longest population episode, agent steps",
     "play_s": "the driver's wall seconds in this generation's evaluate step (tasks dealt, "
     "results gathered); empty in rows logged while the column was absent, as the two below",
-    "split_s": "the driver's wall seconds sharing out the gradient (one round to every worker)",
+    "split_s": "the driver's wall seconds sharing out the gradient (one round to every worker); "
+    "0 where the split rides in the tell's call (`backend=ray` with node pools: one round to "
+    "each node for both)",
     "tell_s": "the driver's wall seconds in the tell (one round to every worker, each taking "
-    "the step). A checkpoint is written after the row: its time is in the step of wall_s to "
-    "the next row, not in generation_s",
+    "the step; with node pools the split's work too). A checkpoint is written after the "
+    "row: its time is in the step of wall_s to the next row, not in generation_s",
     "cut_episodes": "es.batch_rule=first_to_finish: training episodes dealt but cut short or "
     "never played once the batch was full (es_atari/core/batches.py); their CPU time is lost. "
     "0 under the members rule and in rows logged while the column was absent",

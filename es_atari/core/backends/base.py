@@ -5,6 +5,7 @@ loop may all import it."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
@@ -53,6 +54,9 @@ class Backend(Protocol):
     def map(self, tasks: Sequence[Any], full: Full | None = None) -> list[Any]: ...
     def broadcast(self, method: str, *args: Any) -> list[Any]: ...
     def split(self, method: str, *args: Any) -> list[Any]: ...
+    def split_then_broadcast(
+        self, split: str, split_args: tuple[Any, ...], method: str, args: tuple[Any, ...]
+    ) -> tuple[list[Any], list[Any], float]: ...  # both's answers, and the split's seconds
     def call(self, method: str, *args: Any) -> Any: ...
     def traffic_bytes(self) -> list[int]: ...
     def failures(self) -> int: ...
@@ -72,3 +76,20 @@ class RemoteReplica(Protocol):
     def save_checkpoint(self, path: str) -> str: ...
     def save_theta(self, path: str) -> None: ...
     def close(self) -> None: ...
+
+
+class _Rounds(Protocol):
+    def split(self, method: str, *args: Any) -> list[Any]: ...
+    def broadcast(self, method: str, *args: Any) -> list[Any]: ...
+
+
+def in_two_rounds(
+    backend: _Rounds, split: str, split_args: tuple[Any, ...], method: str, args: tuple[Any, ...]
+) -> tuple[list[Any], list[Any], float]:
+    """`split(split, *split_args)`'s round, then `broadcast(method, *args)`'s: their answers,
+    and the seconds the split took (Backend.split_then_broadcast, where no transport does
+    both in one call)."""
+    started = time.perf_counter()
+    parts = backend.split(split, *split_args)
+    split_s = time.perf_counter() - started
+    return parts, backend.broadcast(method, *args), split_s

@@ -8,6 +8,8 @@ import contextlib
 import os
 import pickle
 import signal
+import sys
+import threading
 import time
 import traceback
 from collections import deque
@@ -23,6 +25,19 @@ MESSAGE_KINDS = ("run", "call", "stop")
 CUT_SIGNAL = signal.SIGUSR1  # first_to_finish: "your generation's batch is full"
 
 
+RETRY_CUT_S = 0.01  # a cut that came during a numba compile is tried again this often
+
+
+def numba_compiling() -> bool:
+    """Whether this process's thread is inside numba's compiler (a kernel compiled or loaded
+    from its cache on first use), which holds state from one compile to the next: its typing
+    registries are generators, and an exception raised inside one ends it for good, so that
+    every later compile in the process fails (RuntimeError: generator raised StopIteration,
+    from numba/core/typing/templates.py new_registrations)."""
+    lock = sys.modules.get("numba.core.compiler_lock")
+    return lock is not None and bool(lock.global_compiler_lock.is_locked())
+
+
 class Cut(Exception):
     """Raised in a worker's task by CUT_SIGNAL once the task's generation is closed."""
 
@@ -32,16 +47,21 @@ class Cutter:
     (es_atari/core/batches.py): the driver sets `closed` to that generation and sends
     CUT_SIGNAL. A task of a closed generation is not started; one playing stops at its next
     Python bytecode (an emulator or simulator step ends first) and answers None, its env to
-    be reset by the next episode. The signal finds nothing to cut between tasks."""
+    be reset by the next episode. The signal finds nothing to cut between tasks, and waits
+    out a numba compile (`numba_compiling`)."""
 
     def __init__(self, closed: Any) -> None:
         self.closed, self.playing, self.was_cut = closed, None, False
         signal.signal(CUT_SIGNAL, self._signalled)
 
     def _signalled(self, signum: int, frame: Any) -> None:
-        if self.playing is not None and self.closed.value >= self.playing:
-            self.playing, self.was_cut = None, True
-            raise Cut
+        if self.playing is None or self.closed.value < self.playing:
+            return
+        if numba_compiling():  # cut once it is done: the signal again, RETRY_CUT_S later
+            threading.Timer(RETRY_CUT_S, os.kill, (os.getpid(), CUT_SIGNAL)).start()
+            return
+        self.playing, self.was_cut = None, True
+        raise Cut
 
     def run(self, worker: Any, task: Any) -> Any:
         generation = getattr(task, "generation", None)

@@ -11,9 +11,10 @@ that their bytes are counted as the pool's (Ray's own framing is not counted).
   actor so that an actor never waits a round trip for work, each range at most (tasks not dealt
   yet) / (CHUNKS x actors), down to single tasks at the tail (guided scheduling). Results are
   stored by task index: the update cannot tell how the tasks were dealt.
-* `broadcast` and `split` put their message in the object store once and pass it by reference;
-  their answers, like a range's, are taken as they come (`ray.wait` with the deadline), never by
-  a blocking get per actor. A split numbers the actors of each node (its machine) 0..k-1.
+* `broadcast` and `split` (ray_rounds.py) put their message in the object store once and pass
+  it by reference; their answers, like a range's, are taken as they come (`ray.wait` with the
+  deadline), never by a blocking get per actor, and none waits for an actor still starting. A
+  split numbers the actors of each node (its machine) 0..k-1; node pools take it with the tell.
 * A deadline per call from the run's answers in its phase (task, start, split, tell,
   checkpoint: recovery.Deadline; n tasks' for a range of n): an actor silent past it is killed
   and counts dead; a replacement not started within it is dropped (ray_slots.unplaced).
@@ -48,6 +49,7 @@ from ray.exceptions import ActorUnavailableError, RayActorError, RayTaskError
 
 from es_atari.core.backends import WorkerDied, WorkerError, ray_connect
 from es_atari.core.backends import ray_cluster as cluster
+from es_atari.core.backends import ray_rounds as rounds
 from es_atari.core.backends.base import Full
 from es_atari.core.backends.ray_actor import Shell, dumps, pooled
 from es_atari.core.backends.ray_first import map_first
@@ -56,7 +58,9 @@ from es_atari.core.backends.ray_slots import Slot as _Slot
 from es_atari.core.backends.ray_slots import Unavailable as _Unavailable
 from es_atari.core.backends.ray_slots import allowed as _allowed
 from es_atari.core.backends.ray_slots import kill as _kill
+from es_atari.core.backends.ray_slots import lost_node as _lost_node
 from es_atari.core.backends.ray_slots import next_call as _next_call
+from es_atari.core.backends.ray_slots import start_allowed as _start_allowed
 from es_atari.core.backends.ray_slots import unplaced as _unplaced
 from es_atari.core.backends.recovery import Deadline, Recovery, Replacing, Restart
 from es_atari.core.threads import THREAD_ENV
@@ -147,6 +151,11 @@ class RayBackend(Replacing):
         so the others' work does not queue behind its construction and replay."""
         if not slot.started and ray.wait([slot.where], timeout=0)[0]:
             self._started(slot)
+        if not slot.started and slot.after is not None:  # a replacement: its start's deadline
+            waited = time.monotonic() - slot.launched
+            if waited > _start_allowed(self._deadline):
+                _kill(slot, waited)
+                raise WorkerDied(f"{slot.name} did not start in {waited:.0f} s")
         return slot.started
 
     def _started(self, slot: _Slot) -> None:
@@ -213,10 +222,11 @@ class RayBackend(Replacing):
 
     def _lose(self, slot: _Slot, error: WorkerDied, lost_tasks: int) -> _Slot | None:
         """A replacement for the dead actor of `slot`, started but not waited for (the others
-        go on meanwhile); None: its node is gone (see _drop)."""
+        go on meanwhile); None: its node is gone (ray_slots.lost_node)."""
         dead = slot if slot.started or slot.after is None else slot.after
         if slot is not dead and not cluster.alive(dead.node):
-            self._drop(slot, dead, error)  # placed on the lost node: counted already
+            # placed on the lost node: counted already
+            self._slots = _lost_node(self._slots, slot, dead, error, self._recovery)
             return None
         if not slot.started and slot.after is not None and slot.silent_for is not None:
             self._slots = _unplaced(self._slots, slot)  # not up in its deadline: counted already
@@ -224,28 +234,13 @@ class RayBackend(Replacing):
         self._recovery.lost(error)  # raises past the budget
         _kill(slot)
         if slot.node and not cluster.alive(slot.node):
-            self._drop(slot, slot, error)
+            self._slots = _lost_node(self._slots, slot, slot, error, self._recovery)
             return None
         new = self._launch(slot.index)
         new.bytes, new.after = new.bytes + slot.bytes, dead  # the slot's traffic, all of it
         self._slots[self._slots.index(slot)] = new
         self._recovery.announce(error, lost_tasks, new.name)
         return new
-
-    def _drop(self, slot: _Slot, dead: _Slot, error: WorkerDied) -> None:
-        """`dead`'s node is lost: `slot` and the actors on that node are dropped."""
-        gone = [s for s in self._slots if s is slot or s.node == dead.node]
-        for dropped in gone:
-            _kill(dropped)
-        self._slots = [s for s in self._slots if s not in gone]
-        if not self._slots:
-            raise WorkerError(f"{error}; node {dead.ip} lost, and no actor is left") from None
-        nodes, budget = len({s.node for s in self._slots}), self._recovery.max_failures
-        log.warning(
-            f"node {dead.ip} lost with its {len(gone)} actor(s) ({error}); going on with "
-            f"{len(self._slots)} actor(s) on {nodes} node(s); replicas placed again when CPUs "
-            f"return (failure {self._recovery.failures} of at most {budget} this generation)"
-        )
 
     def _grow(self) -> None:
         """New actors, replaying, for those lost with their nodes, as far as free CPUs allow."""
@@ -321,56 +316,19 @@ class RayBackend(Replacing):
                 f"no actor started in {self._deadline.first:g} s (backend.deadline_first_s)"
             )
 
-    def _to_all(
-        self, sends: dict[_Slot, tuple[Any, ...]], size: int, retry: bool, phase: str
-    ) -> list[Any]:
-        """`call(*sends[slot])` on each slot at once (again on a replacement); the answers."""
-        answers: dict[int, Any] = {}
-        slot: _Slot | None  # None: lost with its node, nothing to send again
-        for i, (slot, args) in enumerate(sends.items()):
-            self._send(slot, "call", args, size, lo=i, hi=i + 1, phase=phase)
-        while any(s.queue for s in self._slots):
-            if (call := self._next()) is None:
-                continue
-            try:
-                answers[call.lo] = self._result(call, retry)
-                continue
-            except _Unavailable:
-                slot = call.slot
-            except WorkerDied as e:
-                slot = self._lose(call.slot, e, 0)  # a broadcast's replays the ones before it
-            if slot is not None:
-                self._send(slot, "call", call.args, size, lo=call.lo, hi=call.hi, phase=phase)
-        return [answers[i] for i in sorted(answers)]
-
     def broadcast(self, method: str, *args: Any) -> list[Any]:
-        message = dumps((method, *args))
-        sends = dict.fromkeys(self._slots, (ray.put(message),))
-        answers = self._to_all(sends, len(message), False, method)
-        self._recovery.broadcasted(method, args, answers[0])
-        return answers
+        return rounds.broadcast(self, method, args)
 
     def split(self, method: str, *args: Any) -> list[Any]:
-        """Actor i: part i of the actors on its node (named by its id). Not replayed."""
-        message = dumps((method, *args))
-        payload, nodes = ray.put(message), [slot.node for slot in self._slots]
-        sends = {
-            slot: (payload, nodes[:i].count(slot.node), nodes.count(slot.node), slot.node)
-            for i, slot in enumerate(self._slots)
-        }
-        return self._to_all(sends, len(message), True, method)
+        return rounds.split(self, method, args)
+
+    def split_then_broadcast(
+        self, split: str, split_args: tuple[Any, ...], method: str, args: tuple[Any, ...]
+    ) -> tuple[list[Any], list[Any], float]:
+        return rounds.split_then_broadcast(self, split, split_args, method, args)
 
     def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:
-        # a node pool: its replica 0 answers, and the other pools are told after
-        message = dumps(("call_first", method, *args) if self._pooled else (method, *args))
-        while not (
-            answer := self._to_all({self._slots[0]: (message,)}, len(message), True, method)
-        ):
-            pass  # worker 0 was lost with its node: the next is worker 0 now
-        if self._pooled and len(self._slots) > 1:
-            told = dumps(("restart_from", method, *args))
-            self._to_all(dict.fromkeys(self._slots[1:], (told,)), len(told), True, "restart_from")
-        return answer[0]
+        return rounds.call_first(self, method, args)
 
     def _channels(self) -> list[Any]:
         return self._slots

@@ -72,12 +72,7 @@ class Shell:
         batch = pickle.loads(tasks)
         if isinstance(self.worker, NodePool):
             return dumps(self.worker.feed(batch))
-        closed = self.closed
-        played = [
-            None if getattr(t, "generation", closed + 1) <= closed else self.worker.run(t)
-            for t in batch
-        ]
-        return dumps((played, 0, []))
+        return dumps(([self.worker.run(t) for t in batch], 0, []))
 
     @ray.method(concurrency_group="control")
     def close_generation(self, generation: int) -> None:
@@ -160,6 +155,15 @@ class NodePool:
         answers = self.pool.split("share_gradient", *args[:-3])
         return [reason for answer in answers for reason in (answer or [])]
 
+    def split_then_broadcast(
+        self, split: str, split_args: tuple[Any, ...], method: str, args: tuple[Any, ...]
+    ) -> tuple[list[str], Any]:
+        """The split and the broadcast in one call from the driver (ray.py): the pool's
+        replicas share the gradient, then each takes `method`; their reasons for not sharing,
+        and their one answer."""
+        reasons = self.share_gradient(*split_args, 0, 1, self.machine)
+        return reasons, self._broadcast(method, *args)
+
     def call_first(self, method: str, *args: Any) -> Any:
         """Replica 0's answer (a checkpoint: the pool's replacements start from it next)."""
         return self.pool.call(method, *args)
@@ -172,17 +176,17 @@ class NodePool:
     def close(self) -> None:
         self.pool.close()
 
+    def _broadcast(self, method: str, *args: Any) -> Any:
+        answers = self.pool.broadcast(method, *args)
+        if any(dumps(a) != dumps(answers[0]) for a in answers[1:]):
+            raise WorkerError(f"the replicas of {self.machine} disagree after {method}")
+        return answers[0]
+
     def __getattr__(self, method: str) -> Callable[..., Any]:
+        """Any other method the driver names: broadcast to the replicas, their one answer."""
         if method.startswith("_") or method in ("pool", "machine", "said"):
             raise AttributeError(method)
-
-        def broadcast(*args: Any) -> Any:
-            answers = self.pool.broadcast(method, *args)
-            if any(dumps(a) != dumps(answers[0]) for a in answers[1:]):
-                raise WorkerError(f"the replicas of {self.machine} disagree after {method}")
-            return answers[0]
-
-        return broadcast
+        return functools.partial(self._broadcast, method)
 
 
 class _Range:

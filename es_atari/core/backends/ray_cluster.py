@@ -201,7 +201,9 @@ def error_of(name: str, silent_for: float | None, e: Exception) -> WorkerError:
         return NodeRefused(f"{name} could not be built on its node: {_last_error(e)}", str(e))
     cause = e.cause if isinstance(e, RayTaskError) else e
     summary = f"{type(cause).__name__}: {cause}".splitlines()[0]
-    return WorkerError(f"{name} failed: {summary}", str(e))
+    # a node pool's replica raised: its own traceback, not the actor's that passed it on
+    inner = cause.details if isinstance(cause, WorkerError) and cause.details else ""
+    return WorkerError(f"{name} failed: {summary}", inner or str(e))
 
 
 def _last_error(e: Exception) -> str:

@@ -14,7 +14,7 @@ from typing import Any
 import ray
 
 from es_atari.core.backends.base import WorkerError
-from es_atari.core.backends.recovery import Deadline, Replayed
+from es_atari.core.backends.recovery import Deadline, Recovery, Replayed
 
 log = logging.getLogger("es_atari")
 
@@ -58,6 +58,12 @@ def kill(slot: Slot, silent_for: float | None = None) -> None:  # silent past it
     slot.silent_for = slot.silent_for if silent_for is None else silent_for
     with contextlib.suppress(Exception):
         ray.kill(slot.handle, no_restart=True)
+
+
+def start_allowed(d: Deadline) -> float:
+    """How long a replacement may take to be built (its `where` answered; its replay comes
+    after): a few median starts, the first deadline while none is timed."""
+    return d.seconds("start") if d.known("start") else d.first
 
 
 def allowed(d: Deadline, more: int, c: Call) -> float:
@@ -109,5 +115,23 @@ def unplaced(slots: list[Slot], slot: Slot) -> list[Slot]:
         slot.name,
         slot.silent_for or 0.0,
         len(left),
+    )
+    return left
+
+
+def lost_node(
+    slots: list[Slot], slot: Slot, dead: Slot, error: Exception, r: Recovery
+) -> list[Slot]:
+    """The slots left when `dead`'s node is lost: `slot` and the actors on that node dropped."""
+    gone = [s for s in slots if s is slot or s.node == dead.node]
+    for dropped in gone:
+        kill(dropped)
+    left = [s for s in slots if s not in gone]
+    if not left:
+        raise WorkerError(f"{error}; node {dead.ip} lost, and no actor is left") from None
+    log.warning(
+        f"node {dead.ip} lost with its {len(gone)} actor(s) ({error}); going on with "
+        f"{len(left)} actor(s) on {len({s.node for s in left})} node(s); replicas placed again "
+        f"when CPUs return (failure {r.failures} of at most {r.max_failures} this generation)"
     )
     return left

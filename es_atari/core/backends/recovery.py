@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from es_atari.core.backends import WorkerDied, WorkerError
+from es_atari.core.backends.base import in_two_rounds
 from es_atari.core.confdir import default
 
 log = logging.getLogger("es_atari")
@@ -176,6 +177,12 @@ class Replacing:
     def _call_first(self, method: str, args: tuple[Any, ...]) -> Any:
         """`method(*args)` on worker 0, replacing it first if it died."""
         raise NotImplementedError
+
+    def split_then_broadcast(
+        self, split: str, split_args: tuple[Any, ...], method: str, args: tuple[Any, ...]
+    ) -> tuple[list[Any], list[Any], float]:
+        """The split's round, then the broadcast's (a pool's pipes: each costs little)."""
+        return in_two_rounds(self, split, split_args, method, args)  # type: ignore[arg-type]
 
     def call(self, method: str, *args: Any) -> Any:
         """Worker 0's answer. A call must not change a worker's state (it is not replayed)."""

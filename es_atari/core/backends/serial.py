@@ -6,7 +6,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from es_atari.core.backends import close_worker, remote_method
-from es_atari.core.backends.base import Full
+from es_atari.core.backends.base import Full, in_two_rounds
 from es_atari.core.threads import pin_threads
 
 MACHINE = "serial"  # the name a split gives this process's machine
@@ -32,6 +32,11 @@ class SerialBackend:
 
     def split(self, method: str, *args: Any) -> list[Any]:
         return [self.call(method, *args, 0, 1, MACHINE)]  # one part: this process does it all
+
+    def split_then_broadcast(
+        self, split: str, split_args: tuple[Any, ...], method: str, args: tuple[Any, ...]
+    ) -> tuple[list[Any], list[Any], float]:
+        return in_two_rounds(self, split, split_args, method, args)
 
     def call(self, method: str, *args: Any) -> Any:
         return remote_method(self.worker, method)(*args)
