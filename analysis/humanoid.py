@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -163,6 +164,33 @@ def numbers(run: Run, threshold: float = WALKING) -> dict[str, Any]:
             final_episodes=episodes,
         )
     return {k: _nan(v) for k, v in row.items()}
+
+
+def median_seed(rows: list[dict[str, Any]], key: str) -> float | None:
+    """The median seed's `key` at its first 6,000, a seed without one counted above every seed
+    with one; None where the median falls on a seed without one (or between it and another)."""
+    values = [float(r[key]) if r["reached"] and r[key] is not None else math.inf for r in rows]
+    middle = statistics.median(values) if values else math.inf
+    return None if math.isinf(middle) else middle
+
+
+def medians(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per budget: its seeds, how many reached 6,000, and the median seed's time to it."""
+    out = []
+    for budget in sorted({r["budget"] for r in rows}):
+        seeds = [r for r in rows if r["budget"] == budget]
+        out.append(
+            {
+                "budget": budget,
+                "seeds": len(seeds),
+                "reached": sum(r["reached"] for r in seeds),
+                **{
+                    f"median_{key}": median_seed(seeds, f"reached_{key}")
+                    for key in ("timesteps", "hours", "cpu_minutes", "cpu_minutes_measured")
+                },
+            }
+        )
+    return out
 
 
 # ARS's published Humanoid-v1 training logs (Mania, Guy and Recht 2018; modestyachts/ARS,

@@ -205,6 +205,28 @@ def comparison_md(rows: list[dict[str, Any]]) -> str:
     return _table(head, out)
 
 
+def medians_md(found: list[dict[str, Any]]) -> str:
+    head = [
+        "budget",
+        "seeds",
+        "reached 6,000",
+        "the median seed's time to 6,000",
+        "its CPU-minutes",
+    ]
+    lines = []
+    for m in found:
+        if m["median_hours"] is None:
+            when = "not reached by the median seed (yet)"
+            cpu = "–"
+        else:
+            when = at(int(m["median_timesteps"]), m["median_hours"])
+            cpu = _n(m["median_cpu_minutes"]) if m["median_cpu_minutes"] is not None else "unknown"
+            if m["median_cpu_minutes_measured"] is not None:
+                cpu += f" ({_n(m['median_cpu_minutes_measured'])} of the workers' CPU time)"
+        lines.append([m["budget"], str(m["seeds"]), str(m["reached"]), when, cpu])
+    return _table(head, lines)
+
+
 def runs_md(runs: list[Run], rows: list[dict[str, Any]], out: Path) -> str:
     head = [
         "budget",
@@ -335,6 +357,11 @@ def write_section(
             "side share them), unknown where run.json has none.\n"
         )
         md.append(comparison_md(rows))
+        md.append(
+            "Each budget's median seed (each quantity's median over the seeds on its own; a "
+            "seed that has not reached 6,000 counts above every seed that has):\n"
+        )
+        md.append(medians_md(humanoid.medians(rows)))
         if ars:
             md.append(ars_md(ars))
         md.append("The Humanoid runs, from their run directories:\n")
@@ -346,7 +373,7 @@ def write_section(
         md.append(f"Humanoid pipeline checks (listed, counted nowhere): {names}.\n")
     md += projection_md(humanoid.projection(projection_file))
     paper = json.loads(humanoid.paper().to_json(orient="records"))  # NaN as null
-    numbers = {"runs": rows, "paper": paper}
+    numbers = {"runs": rows, "medians": humanoid.medians(rows), "paper": paper}
     if ars:
         numbers["ars_logs"] = humanoid.ars_summary(ars)
     return md, written, numbers

@@ -113,6 +113,22 @@ def test_a_run_that_does_not_reach_6000_says_so_and_how_far_it_got(page):
     assert "not reached in" in detail[9]
 
 
+def test_each_budgets_median_seed_counts_a_seed_without_6000_above_the_rest(page):
+    from analysis.humanoid import median_seed
+
+    section = page[page.index(HEADING) :]
+    # 2 seeds, 1 there: the median falls between a crossing and a seed without one
+    assert _row(section, "| humanoid | 2 | 1 |")[3] == "not reached by the median seed (yet)"
+
+    def seeds(*hours: float | None) -> list[dict]:
+        return [{"reached": h is not None, "reached_hours": h} for h in hours]
+
+    assert median_seed(seeds(1.3, 5.97, None), "reached_hours") == 5.97
+    assert median_seed(seeds(5.97, None, 1.3, 2.0, 0.5), "reached_hours") == 2.0
+    assert median_seed(seeds(1.3, None, None), "reached_hours") is None
+    assert median_seed(seeds(1.0, 2.0), "reached_hours") == 1.5
+
+
 def test_the_paper_rows_are_wall_clock_with_cpu_minutes(page):
     section = page[page.index(HEADING) :]
     es = _row(section, "| ES (paper), 1,440 CPUs")
