@@ -1,0 +1,6 @@
+- env=mujoco
+- policy=mlp
+- es=mujoco
+- budget=humanoid_walk
+- game=Humanoid
+- seed=2
