@@ -184,6 +184,8 @@ def medians(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "budget": budget,
                 "seeds": len(seeds),
                 "reached": sum(r["reached"] for r in seeds),
+                # seeds not there yet that may still get there: the median is at most so far
+                "unfinished": sum(not r["reached"] and not r["finished"] for r in seeds),
                 **{
                     f"median_{key}": median_seed(seeds, f"reached_{key}")
                     for key in ("timesteps", "hours", "cpu_minutes", "cpu_minutes_measured")

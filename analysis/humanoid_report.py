@@ -220,6 +220,8 @@ def medians_md(found: list[dict[str, Any]]) -> str:
             cpu = "–"
         else:
             when = at(int(m["median_timesteps"]), m["median_hours"])
+            if m["unfinished"]:
+                when += f" (at most: {m['unfinished']} seed(s) without 6,000 still to go on)"
             cpu = _n(m["median_cpu_minutes"]) if m["median_cpu_minutes"] is not None else "unknown"
             if m["median_cpu_minutes_measured"] is not None:
                 cpu += f" ({_n(m['median_cpu_minutes_measured'])} of the workers' CPU time)"

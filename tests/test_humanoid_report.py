@@ -127,6 +127,24 @@ def test_each_budgets_median_seed_counts_a_seed_without_6000_above_the_rest(page
     assert median_seed(seeds(5.97, None, 1.3, 2.0, 0.5), "reached_hours") == 2.0
     assert median_seed(seeds(1.3, None, None), "reached_hours") is None
     assert median_seed(seeds(1.0, 2.0), "reached_hours") == 1.5
+    # 3 seeds, 2 there, the third still to go on: the median so far is a bound
+    from analysis.humanoid import medians
+    from analysis.humanoid_report import medians_md
+
+    def seed(hours: float | None, finished: bool = True) -> dict:
+        there = hours is not None
+        return {
+            "budget": "humanoid_walk",
+            "reached": there,
+            "finished": finished,
+            **{f"reached_{k}": (hours if there else None) for k in ("hours", "cpu_minutes")},
+            "reached_timesteps": 1_000_000 * hours if there else None,
+            "reached_cpu_minutes_measured": None,
+        }
+
+    table = medians_md(medians([seed(1.12), seed(5.97), seed(None, finished=False)]))
+    cell = _row(table, "| humanoid_walk | 3 | 2 |")[3]
+    assert cell == "5,970,000 timesteps, 5.97 h (at most: 1 seed(s) without 6,000 still to go on)"
 
 
 def test_the_paper_rows_are_wall_clock_with_cpu_minutes(page):
